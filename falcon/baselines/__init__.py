@@ -1,0 +1,1 @@
+"""Oracle baselines (A*, ORCA) with the same tensordict interface as learned policies."""

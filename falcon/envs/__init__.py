@@ -1,0 +1,1 @@
+"""Simulator core (arrays only) and the TorchRL environment built on it."""

@@ -1,0 +1,1 @@
+"""Reward-term transforms: one TorchRL ``Transform`` per term of SPEC §4."""

@@ -1,0 +1,1 @@
+"""Losses: PPO with the shared trunk run once, and the auxiliary losses."""

@@ -1,0 +1,1 @@
+"""Policy-side torch modules: encoders, recurrent core, actor-critic, auxiliary heads."""
