@@ -1,0 +1,203 @@
+"""Actor and critic heads on the trunk's latent, and the policy assembled from env specs.
+
+:func:`build_policy` reads every size it needs from the env's specs (depth
+``(C, h, w)``, point-goal width, number of previous-action values, number of
+actions) and the rest from a :class:`~falcon.modules.variants.PolicyVariant`:
+
+>>> import torch
+>>> from torchrl.data import Bounded, Categorical, Composite, Unbounded
+>>> obs = Composite(depth=Bounded(0, 1, (1, 64, 64)), pointgoal=Unbounded((3,)), prev_action=Categorical(5))
+>>> net = build_policy(obs, Categorical(4), "tiny")
+>>> from falcon.modules.recurrent_core import RECURRENT_STATE_H
+>>> td = obs.rand((2,)).set("is_init", torch.ones(2, 1, dtype=torch.bool))
+>>> net.policy(td)["action"].shape, td["action_log_prob"].shape, td["logits"].shape
+(torch.Size([2]), torch.Size([2]), torch.Size([2, 4]))
+
+The returned :class:`PolicyModules` holds:
+
+- ``trunk`` (:class:`~falcon.modules.recurrent_core.RecurrentTrunk`): observations -> ``LATENT``;
+- ``actor_head``: ``LATENT`` -> ``LOGITS``; ``critic_head``: ``LATENT`` -> ``STATE_VALUE`` ``(B, 1)``;
+- ``actor_head_probabilistic``: the actor head alone as a ``ProbabilisticActor``
+  (Categorical; samples ``ACTION``, writes ``ACTION_LOG_PROB``), for a loss that
+  has already run the trunk;
+- ``policy``: trunk + actor head + sampling, for collectors;
+- ``value``: trunk + critic head (e.g. for GAE);
+- ``primer`` (and :meth:`PolicyModules.make_primer`): the recurrent-state primer for the env.
+
+The networks' parameters live once, in ``PolicyModules.network`` (an
+``nn.ModuleDict`` of trunk, actor head and critic head): use its
+``state_dict`` for checkpoints. Auxiliary heads are separate modules
+(``spm_heads.py``, ``proximity_heads.py``), so a policy checkpoint loads
+without them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import torch
+from tensordict.nn import TensorDictModule, TensorDictSequential
+from torch import nn
+from torchrl.data import Categorical as CategoricalSpec
+from torchrl.data import Composite, OneHot
+from torchrl.modules import OneHotCategorical, ProbabilisticActor, ValueOperator
+
+from falcon import keys
+from falcon.errors import FalconInputError
+from falcon.modules.recurrent_core import RecurrentTrunk
+from falcon.modules.variants import PolicyVariant, get_variant
+
+__all__ = ["PolicyModules", "build_policy", "make_actor_head", "make_critic_head", "specs_to_sizes"]
+
+
+def make_actor_head(hidden_size: int, num_actions: int) -> TensorDictModule:
+    """``LATENT -> LOGITS``: one Linear, orthogonal init with gain 0.01 (near-uniform start, as habitat-baselines)."""
+    linear = nn.Linear(hidden_size, num_actions)
+    nn.init.orthogonal_(linear.weight, gain=0.01)
+    nn.init.zeros_(linear.bias)
+    return TensorDictModule(linear, in_keys=[keys.LATENT], out_keys=[keys.LOGITS])
+
+
+def make_critic_head(hidden_size: int) -> ValueOperator:
+    """``LATENT -> STATE_VALUE`` ``(B, 1)``: one Linear, orthogonal init."""
+    linear = nn.Linear(hidden_size, 1)
+    nn.init.orthogonal_(linear.weight)
+    nn.init.zeros_(linear.bias)
+    return ValueOperator(linear, in_keys=[keys.LATENT], out_keys=[keys.STATE_VALUE])
+
+
+def _leaf(spec: Composite, key, name: str):
+    if key not in spec.keys(include_nested=True):
+        raise FalconInputError(
+            f"missing key {key!r}; the policy needs {list(keys.OBSERVATION_KEYS)}", field=f"{name}.{key}"
+        )
+    return spec[key]
+
+
+def specs_to_sizes(observation_spec: Composite, action_spec) -> dict:
+    """Sizes the networks need, read from the env's specs (batch dims ignored).
+
+    Returns ``depth_shape`` ``(C, h, w)``, ``goal_dim``, ``num_prev_actions``,
+    ``num_actions`` and ``one_hot`` (True for a ``OneHot`` action spec).
+    """
+    if not isinstance(observation_spec, Composite):
+        raise FalconInputError(f"expected a Composite spec, got {type(observation_spec).__name__}", field="observation_spec")
+    depth = _leaf(observation_spec, keys.DEPTH, "observation_spec")
+    goal = _leaf(observation_spec, keys.POINTGOAL, "observation_spec")
+    prev = _leaf(observation_spec, keys.PREV_ACTION, "observation_spec")
+    if depth.ndim < 3:
+        raise FalconInputError(f"expected (C, h, w), got shape {tuple(depth.shape)}", field=f"observation_spec.{keys.DEPTH}")
+    if not isinstance(prev, CategoricalSpec):
+        raise FalconInputError(f"expected a Categorical spec, got {type(prev).__name__}", field=f"observation_spec.{keys.PREV_ACTION}")
+    if isinstance(action_spec, Composite):
+        action_spec = _leaf(action_spec, keys.ACTION, "action_spec")
+    if isinstance(action_spec, CategoricalSpec):
+        num_actions, one_hot = int(action_spec.space.n), False
+    elif isinstance(action_spec, OneHot):
+        num_actions, one_hot = int(action_spec.space.n), True
+    else:
+        raise FalconInputError(
+            f"expected a Categorical or OneHot spec, got {type(action_spec).__name__}", field=f"action_spec.{keys.ACTION}"
+        )
+    num_prev = int(prev.space.n)
+    if num_prev != num_actions + 1:
+        raise FalconInputError(
+            f"prev_action takes {num_prev} values but there are {num_actions} actions; expected {num_actions + 1} "
+            "(0 = episode start, else action + 1)",
+            field=f"observation_spec.{keys.PREV_ACTION}",
+        )
+    return {
+        "depth_shape": tuple(int(s) for s in depth.shape[-3:]),
+        "goal_dim": int(goal.shape[-1]),
+        "num_prev_actions": num_prev,
+        "num_actions": num_actions,
+        "one_hot": one_hot,
+    }
+
+
+def _probabilistic(module, num_actions: int, one_hot: bool) -> ProbabilisticActor:
+    if one_hot:
+        dist, spec = OneHotCategorical, OneHot(num_actions)
+    else:
+        dist, spec = torch.distributions.Categorical, CategoricalSpec(num_actions)
+    return ProbabilisticActor(
+        module,
+        in_keys={"logits": keys.LOGITS},
+        out_keys=[keys.ACTION],
+        spec=spec,
+        distribution_class=dist,
+        return_log_prob=True,
+        log_prob_key=keys.ACTION_LOG_PROB,
+    )
+
+
+@dataclass
+class PolicyModules:
+    """The policy's networks and the tensordict operators built on them (see the module docstring)."""
+
+    variant: PolicyVariant
+    num_actions: int
+    trunk: RecurrentTrunk
+    actor_head: TensorDictModule
+    critic_head: TensorDictModule
+    actor_head_probabilistic: ProbabilisticActor
+    policy: ProbabilisticActor
+    value: TensorDictSequential
+    primer: object
+    network: nn.ModuleDict = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        self.network = nn.ModuleDict({"trunk": self.trunk, "actor_head": self.actor_head, "critic_head": self.critic_head})
+
+    def make_primer(self):
+        """A fresh recurrent-state primer (a transform can belong to one env only)."""
+        return self.trunk.make_primer()
+
+    def parameters(self):
+        """Every trainable parameter of trunk, actor head and critic head, once."""
+        return self.network.parameters()
+
+    def state_dict(self) -> dict:
+        """The policy checkpoint: trunk, actor head and critic head (no auxiliary heads)."""
+        return self.network.state_dict()
+
+    def load_state_dict(self, state_dict: dict, strict: bool = True):
+        """Loads a :meth:`state_dict` (``strict`` as in ``nn.Module``)."""
+        return self.network.load_state_dict(state_dict, strict=strict)
+
+    def to(self, device) -> PolicyModules:
+        """Moves every network to ``device`` (the operators share the same modules)."""
+        self.network.to(device)
+        return self
+
+
+def build_policy(observation_spec: Composite, action_spec, variant: str | PolicyVariant = "falcon", **overrides) -> PolicyModules:
+    """Builds trunk, heads and policy operators sized from the env's specs.
+
+    Args:
+        observation_spec: the env's observation spec; must hold ``depth``
+            (``(.., C, h, w)``), ``pointgoal`` (``(.., 3)``) and ``prev_action``
+            (``Categorical(num_actions + 1)``).
+        action_spec: the env's action spec (``Categorical`` or ``OneHot``, or a
+            Composite holding ``action``).
+        variant: a registered name (``falcon``, ``falcon_mini``, ``tiny``) or a
+            :class:`PolicyVariant`.
+        **overrides: :class:`PolicyVariant` fields to change, e.g. ``hidden_size=256``.
+    """
+    variant = get_variant(variant, **overrides)
+    sizes = specs_to_sizes(observation_spec, action_spec)
+    trunk = RecurrentTrunk(variant, sizes["depth_shape"], sizes["goal_dim"], sizes["num_prev_actions"])
+    actor_head = make_actor_head(variant.hidden_size, sizes["num_actions"])
+    critic_head = make_critic_head(variant.hidden_size)
+    n, one_hot = sizes["num_actions"], sizes["one_hot"]
+    return PolicyModules(
+        variant=variant,
+        num_actions=n,
+        trunk=trunk,
+        actor_head=actor_head,
+        critic_head=critic_head,
+        actor_head_probabilistic=_probabilistic(actor_head, n, one_hot),
+        policy=_probabilistic(TensorDictSequential(trunk, actor_head), n, one_hot),
+        value=TensorDictSequential(trunk, critic_head),
+        primer=trunk.make_primer(),
+    )

@@ -1,0 +1,112 @@
+"""The shared trunk: observation encoders + a stacked LSTM, writing the latent δ_R.
+
+SPEC §5 (habitat-baselines' ``PointNavResNetNet``)::
+
+    depth        -> depth encoder (visual_encoder.py)      -> hidden
+    pointgoal    -> Linear(3 -> 32)                          -> 32
+    prev_action  -> Embedding(5, 32)                         -> 32
+    concat -> 2-layer torchrl LSTMModule(hidden) -> keys.LATENT (δ_R)
+
+The trunk reads only :data:`falcon.keys.OBSERVATION_KEYS`, ``is_init`` and its
+recurrent state, so privileged keys cannot reach the policy. It runs one step
+on ``(B,)`` tensordicts (collection; the hidden state is zeroed where
+``is_init``) and whole ``(B, T)`` sequences inside
+``torchrl.modules.set_recurrent_mode(True)`` (losses), where each sequence
+starts from the hidden state stored at its first step and restarts from the
+stored (primer-zeroed) state at every ``is_init`` inside it.
+
+The LSTM's recurrent state lives under :data:`RECURRENT_STATE_H` /
+:data:`RECURRENT_STATE_C` (``(B, layers, hidden)``), written to
+``("next", ...)``; :meth:`RecurrentTrunk.make_primer` makes the
+``TensorDictPrimer`` the env needs so collectors carry it from step to step
+and reset it at episode starts.
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModule, TensorDictModuleBase
+from torch import nn
+from torchrl.modules import LSTMModule
+
+from falcon import keys
+from falcon.modules.visual_encoder import make_depth_encoder
+from falcon.modules.variants import PolicyVariant
+
+__all__ = ["ObservationEncoder", "RecurrentTrunk", "RECURRENT_STATE_H", "RECURRENT_STATE_C", "TRUNK_FEATURES"]
+
+RECURRENT_STATE_H = "recurrent_state_h"  # (B, lstm_layers, hidden) LSTM h, input to this step
+RECURRENT_STATE_C = "recurrent_state_c"  # (B, lstm_layers, hidden) LSTM c, input to this step
+#: the concatenated encoder features fed to the LSTM; internal, not kept in the output
+TRUNK_FEATURES = ("_trunk", "features")
+
+
+class ObservationEncoder(nn.Module):
+    """Encodes (depth, pointgoal, prev_action) into one feature vector per step.
+
+    Args:
+        variant: the network sizes.
+        depth_shape: ``(C, h, w)`` of the depth observation.
+        goal_dim: width of the point goal (3: ``[d, cos θ, sin θ]``).
+        num_prev_actions: values ``prev_action`` takes (5: 0 = episode start, else action + 1).
+    """
+
+    def __init__(self, variant: PolicyVariant, depth_shape: tuple[int, ...], goal_dim: int, num_prev_actions: int):
+        super().__init__()
+        self.depth_encoder = make_depth_encoder(variant, depth_shape)
+        self.goal_encoder = nn.Linear(goal_dim, variant.goal_embed)
+        self.action_embedding = nn.Embedding(num_prev_actions, variant.action_embed)
+        self.out_features = self.depth_encoder.out_features + variant.goal_embed + variant.action_embed
+
+    def forward(self, depth: torch.Tensor, pointgoal: torch.Tensor, prev_action: torch.Tensor) -> torch.Tensor:
+        if prev_action.dim() == pointgoal.dim():  # tolerate a trailing singleton (B, 1)
+            prev_action = prev_action.squeeze(-1)
+        return torch.cat(
+            [self.depth_encoder(depth), self.goal_encoder(pointgoal), self.action_embedding(prev_action.long())],
+            dim=-1,
+        )
+
+
+class RecurrentTrunk(TensorDictModuleBase):
+    """Encoders + LSTM core as one tensordict module writing :data:`falcon.keys.LATENT`.
+
+    In keys: depth, pointgoal, prev_action, is_init, the two recurrent states.
+    Out keys: ``LATENT`` and ``("next", RECURRENT_STATE_H/C)``.
+    """
+
+    def __init__(self, variant: PolicyVariant, depth_shape: tuple[int, ...], goal_dim: int = 3, num_prev_actions: int = 5):
+        super().__init__()
+        self.variant = variant
+        self.encoder = ObservationEncoder(variant, depth_shape, goal_dim, num_prev_actions)
+        self.encoder_module = TensorDictModule(
+            self.encoder, in_keys=[keys.DEPTH, keys.POINTGOAL, keys.PREV_ACTION], out_keys=[TRUNK_FEATURES]
+        )
+        self.lstm = LSTMModule(
+            input_size=self.encoder.out_features,
+            hidden_size=variant.hidden_size,
+            num_layers=variant.lstm_layers,
+            in_keys=[TRUNK_FEATURES, RECURRENT_STATE_H, RECURRENT_STATE_C, keys.IS_INIT],
+            out_keys=[keys.LATENT, ("next", RECURRENT_STATE_H), ("next", RECURRENT_STATE_C)],
+        )
+        # habitat-baselines' RNNStateEncoder init: orthogonal weights, zero biases
+        for name, param in self.lstm.lstm.named_parameters():
+            if "weight" in name:
+                nn.init.orthogonal_(param)
+            elif "bias" in name:
+                nn.init.zeros_(param)
+        self.hidden_size = variant.hidden_size
+        self.in_keys = [keys.DEPTH, keys.POINTGOAL, keys.PREV_ACTION, keys.IS_INIT, RECURRENT_STATE_H, RECURRENT_STATE_C]
+        self.out_keys = [keys.LATENT, ("next", RECURRENT_STATE_H), ("next", RECURRENT_STATE_C)]
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        self.encoder_module(tensordict)
+        try:
+            self.lstm(tensordict)
+        finally:
+            tensordict.pop(TRUNK_FEATURES[0], None)
+        return tensordict
+
+    def make_primer(self):
+        """A fresh ``TensorDictPrimer`` for the recurrent state (one per env it is appended to)."""
+        return self.lstm.make_tensordict_primer()

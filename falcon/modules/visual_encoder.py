@@ -1,0 +1,132 @@
+"""Depth encoders: a GroupNorm ResNet with the release's compression, or a small CNN.
+
+ResNet path (habitat-baselines' ``ResNetEncoder`` + ``PointNavResNetNet``, SPEC §5)::
+
+    depth (.., 1, h, w) -> [2x average pool] -> ResNet -> 3x3 conv to C channels
+        -> GroupNorm(1, C) -> ReLU -> flatten (C·s_h·s_w ≈ compressed_features)
+        -> Linear -> hidden -> ReLU
+
+``C = round(compressed_features / (s_h · s_w))`` with ``s`` the ResNet's output
+side, so that the flat size stays near 2048 whatever the input size: for the
+release's 128² ResNet input, ``s = 4`` and ``C = 128``.
+
+CNN path (habitat-baselines' ``SimpleCNN``): convs 8×8/4 (32), 4×4/2 (64),
+3×3/1 (32) with ReLUs, flatten, Linear -> hidden -> ReLU. Fast on CPU; needs
+inputs of at least 36 pixels per side.
+
+Both accept any number of leading batch dims (``(B, ...)`` steps and
+``(B, T, ...)`` sequences).
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from falcon.errors import FalconInputError
+from falcon.modules.resnet import make_resnet
+from falcon.modules.variants import PolicyVariant
+
+__all__ = ["ResNetDepthEncoder", "SimpleCNNDepthEncoder", "make_depth_encoder", "CNN_LAYERS"]
+
+#: (out_channels, kernel, stride) of the small CNN's conv layers
+CNN_LAYERS = ((32, 8, 4), (64, 4, 2), (32, 3, 1))
+
+
+class _DepthEncoderBase(nn.Module):
+    """Shared input handling: fold leading dims, optional pooling and channels-last."""
+
+    def __init__(self, in_channels: int, height: int, width: int, avg_pool: bool):
+        super().__init__()
+        if height < 1 or width < 1 or in_channels < 1:
+            raise FalconInputError(f"depth shape must be (C, h, w) with positive sides, got {(in_channels, height, width)}", field="depth")
+        self.in_channels, self.height, self.width = in_channels, height, width
+        self.avg_pool = avg_pool
+        self.pool = nn.AvgPool2d(2) if avg_pool else nn.Identity()
+        # after the optional 2x pooling (floor, as AvgPool2d does)
+        self.input_hw = (height // 2, width // 2) if avg_pool else (height, width)
+        if min(self.input_hw) < 1:
+            raise FalconInputError(f"depth {height}x{width} is too small to pool 2x", field="avg_pool")
+        #: convert images to channels-last before the convs (faster on some CPUs/GPUs)
+        self.channels_last = False
+
+    def _images(self, depth: torch.Tensor) -> tuple[torch.Tensor, torch.Size]:
+        lead = depth.shape[:-3]
+        x = depth.reshape(-1, *depth.shape[-3:])
+        if self.channels_last:
+            x = x.contiguous(memory_format=torch.channels_last)
+        return self.pool(x), lead
+
+
+class ResNetDepthEncoder(_DepthEncoderBase):
+    """GroupNorm ResNet + compression conv + Linear, see the module docstring."""
+
+    def __init__(
+        self,
+        in_channels: int,
+        height: int,
+        width: int,
+        hidden_size: int,
+        resnet_depth: int = 50,
+        base_planes: int = 32,
+        groups: int = 16,
+        avg_pool: bool = False,
+        compressed_features: int = 2048,
+    ):
+        super().__init__(in_channels, height, width, avg_pool)
+        self.backbone = make_resnet(resnet_depth, in_channels, base_planes, groups)
+        sh, sw = (self.backbone.output_spatial(s) for s in self.input_hw)
+        channels = max(1, int(round(compressed_features / (sh * sw))))
+        self.compression = nn.Sequential(
+            nn.Conv2d(self.backbone.final_channels, channels, kernel_size=3, padding=1, bias=False),
+            nn.GroupNorm(1, channels),
+            nn.ReLU(inplace=True),
+        )
+        self.feature_shape = (channels, sh, sw)
+        self.fc = nn.Sequential(nn.Flatten(), nn.Linear(channels * sh * sw, hidden_size), nn.ReLU(inplace=True))
+        self.out_features = hidden_size
+
+    def forward(self, depth: torch.Tensor) -> torch.Tensor:
+        x, lead = self._images(depth)
+        x = self.fc(self.compression(self.backbone(x)))
+        return x.reshape(*lead, self.out_features)
+
+
+class SimpleCNNDepthEncoder(_DepthEncoderBase):
+    """Three convs + Linear (habitat-baselines' SimpleCNN), for fast CPU runs."""
+
+    def __init__(self, in_channels: int, height: int, width: int, hidden_size: int, avg_pool: bool = False):
+        super().__init__(in_channels, height, width, avg_pool)
+        layers: list[nn.Module] = []
+        c, (h, w) = in_channels, self.input_hw
+        for out_c, k, s in CNN_LAYERS:
+            h, w = (h - k) // s + 1, (w - k) // s + 1
+            if h < 1 or w < 1:
+                raise FalconInputError(
+                    f"depth {height}x{width} (after pooling: {self.input_hw}) is too small for the small CNN; "
+                    "it needs at least 36 pixels per side",
+                    field="depth",
+                )
+            layers += [nn.Conv2d(c, out_c, kernel_size=k, stride=s), nn.ReLU(inplace=True)]
+            c = out_c
+        self.convs = nn.Sequential(*layers)
+        self.feature_shape = (c, h, w)
+        self.fc = nn.Sequential(nn.Flatten(), nn.Linear(c * h * w, hidden_size), nn.ReLU(inplace=True))
+        self.out_features = hidden_size
+
+    def forward(self, depth: torch.Tensor) -> torch.Tensor:
+        x, lead = self._images(depth)
+        return self.fc(self.convs(x)).reshape(*lead, self.out_features)
+
+
+def make_depth_encoder(variant: PolicyVariant, depth_shape: tuple[int, ...]) -> ResNetDepthEncoder | SimpleCNNDepthEncoder:
+    """The depth encoder ``variant`` names, for depth observations shaped ``(C, h, w)``."""
+    if len(depth_shape) != 3:
+        raise FalconInputError(f"depth spec shape must be (C, h, w), got {tuple(depth_shape)}", field="observation_spec.depth")
+    c, h, w = (int(s) for s in depth_shape)
+    if variant.encoder == "resnet":
+        return ResNetDepthEncoder(
+            c, h, w, variant.hidden_size, variant.resnet_depth, variant.base_planes, variant.groups,
+            variant.avg_pool, variant.compressed_features,
+        )
+    return SimpleCNNDepthEncoder(c, h, w, variant.hidden_size, variant.avg_pool)
