@@ -1,0 +1,168 @@
+"""Free-floor mask of a triangle mesh (project frame: z up, metres).
+
+A cell is free when it has floor under it and no geometry in the obstacle band
+``[floor_z + min_obstacle_height, floor_z + robot_height]`` above it. Three
+cheap tests, each catching what the others miss:
+
+1. a vertical ray cast **down** from the band top (embree) must first hit an
+   up-facing surface within ``min_obstacle_height`` of the floor (catches table
+   tops and furniture tops in the band, holes and the outside of the scene);
+2. a ray cast **up** from the band top must not first hit a surface facing up,
+   i.e. from behind (the cell is inside a closed volume taller than the band:
+   walls, columns, wardrobes);
+3. horizontal slices of the mesh every ``slice_spacing`` metres through the
+   band, rasterised as line segments (catches thin vertical surfaces such as
+   the single-sided walls of scans, which vertical rays never hit).
+
+The floor is the lowest large up-facing horizontal surface.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import trimesh
+
+from falcon.errors import FalconInputError
+
+# An up-facing floor face is tilted at most this much from horizontal (cos 15°).
+_FLOOR_NORMAL_Z = 0.966
+# Tiny offset of the ray origins from cell centres so rays never run exactly
+# along a triangle edge of an axis-aligned floor (embree may slip through).
+_RAY_JITTER = np.array([1.3e-5, 0.7e-5])
+
+
+def detect_floor_z(mesh: trimesh.Trimesh, bin_height: float = 0.1, min_floor_area_m2: float = 1.0,
+                   source=None) -> float:
+    """Height (m) of the lowest large up-facing horizontal surface.
+
+    Up-facing faces are binned by height in ``bin_height`` slabs; the floor is
+    the lowest slab holding at least ``min_floor_area_m2`` and a quarter of the
+    largest slab's area. Raises :class:`FalconInputError` when there is none.
+    """
+    normals = mesh.face_normals
+    up = normals[:, 2] >= _FLOOR_NORMAL_Z
+    areas = mesh.area_faces[up]
+    heights = mesh.triangles_center[up, 2]
+    if areas.sum() < min_floor_area_m2:
+        raise FalconInputError(
+            f"no floor: the mesh has {areas.sum():.2f} m² of up-facing horizontal surface, "
+            f"need >= {min_floor_area_m2} m² (is the up axis right? try --up y or --up z)",
+            path=source,
+        )
+    lo = heights.min()
+    bins = np.floor((heights - lo) / bin_height).astype(np.int64)
+    per_bin = np.bincount(bins, weights=areas)
+    big = np.flatnonzero(per_bin >= max(min_floor_area_m2, 0.25 * per_bin.max()))
+    first = big[0]
+    sel = (bins >= first - 1) & (bins <= first + 1)
+    # Area-weighted median height of the floor slab and its neighbours.
+    order = np.argsort(heights[sel])
+    cum = np.cumsum(areas[sel][order])
+    return float(heights[sel][order][np.searchsorted(cum, cum[-1] / 2)])
+
+
+def grid_frame(bounds_xy: np.ndarray, cell: float) -> tuple[np.ndarray, tuple[int, int]]:
+    """Grid origin (x, y) and shape (ny, nx) covering ``bounds_xy`` with a one-cell margin."""
+    origin = np.floor(bounds_xy[0] / cell) * cell - cell
+    n = np.ceil((bounds_xy[1] - origin) / cell).astype(np.int64) + 1
+    return origin, (int(n[1]), int(n[0]))
+
+
+def free_mask_from_mesh(
+    mesh: trimesh.Trimesh,
+    cell: float = 0.05,
+    robot_height: float = 1.5,
+    min_obstacle_height: float = 0.1,
+    slice_spacing: float = 0.1,
+    min_floor_area_m2: float = 1.0,
+    source=None,
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """``(free (ny, nx) bool, origin (2,), floor_z)`` of ``mesh``.
+
+    ``cell``: grid cell (m). ``robot_height``/``min_obstacle_height``: the
+    obstacle band above the floor (m). ``slice_spacing``: vertical distance (m)
+    between horizontal slices through the band. ``min_floor_area_m2``: smallest
+    horizontal surface that counts as a floor.
+    """
+    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+        raise FalconInputError("the mesh is empty (no triangles)", path=source)
+    if not (0 <= min_obstacle_height < robot_height):
+        raise ValueError(f"need 0 <= min_obstacle_height ({min_obstacle_height}) < robot_height ({robot_height})")
+    floor_z = detect_floor_z(mesh, bin_height=max(min_obstacle_height, cell),
+                             min_floor_area_m2=min_floor_area_m2, source=source)
+    origin, (ny, nx) = grid_frame(mesh.bounds[:, :2], cell)
+    top = floor_z + robot_height
+    xs = origin[0] + (np.arange(nx) + 0.5) * cell + _RAY_JITTER[0]
+    ys = origin[1] + (np.arange(ny) + 0.5) * cell + _RAY_JITTER[1]
+    gx, gy = np.meshgrid(xs, ys)
+    origins = np.column_stack([gx.ravel(), gy.ravel(), np.full(gx.size, top)])
+
+    normals_z = mesh.face_normals[:, 2]
+    down_tri = mesh.ray.intersects_first(origins, np.tile([0.0, 0.0, -1.0], (len(origins), 1)))
+    hit = down_tri >= 0
+    hit_z = np.full(len(origins), -np.inf)
+    hit_z[hit] = _plane_height(mesh, down_tri[hit], origins[hit, :2])
+    floor_ok = (hit & (normals_z[np.maximum(down_tri, 0)] > 0)
+                & (np.abs(hit_z - floor_z) <= min_obstacle_height))
+
+    up_tri = mesh.ray.intersects_first(origins, np.tile([0.0, 0.0, 1.0], (len(origins), 1)))
+    inside = (up_tri >= 0) & (normals_z[np.maximum(up_tri, 0)] > 0)
+
+    free = (floor_ok & ~inside).reshape(ny, nx)
+    heights = floor_z + np.arange(min_obstacle_height, robot_height + 1e-9, slice_spacing)
+    heights = np.append(heights[heights < top], top)
+    segments = slice_segments(mesh.triangles, heights + 1.1e-6)  # off exact vertex heights
+    free &= ~rasterise_segments(segments, origin, cell, (ny, nx))
+    return free, origin, floor_z
+
+
+def _plane_height(mesh: trimesh.Trimesh, tri: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """Height where the vertical line through ``xy`` meets the plane of each triangle."""
+    n = mesh.face_normals[tri]
+    p0 = mesh.triangles[tri, 0]
+    nz = np.where(np.abs(n[:, 2]) < 1e-9, 1e-9, n[:, 2])
+    # A vertical face hit on its edge: report its lowest vertex (an obstacle, never floor).
+    z = p0[:, 2] - (n[:, 0] * (xy[:, 0] - p0[:, 0]) + n[:, 1] * (xy[:, 1] - p0[:, 1])) / nz
+    vertical = np.abs(n[:, 2]) < 1e-6
+    z[vertical] = np.inf
+    return z
+
+
+def slice_segments(triangles: np.ndarray, heights: np.ndarray) -> np.ndarray:
+    """``(S, 2, 2)`` x, y segments where the planes ``z = h`` cut the triangles ``(F, 3, 3)``."""
+    out = []
+    zmin = triangles[:, :, 2].min(axis=1)
+    zmax = triangles[:, :, 2].max(axis=1)
+    for h in heights:
+        tri = triangles[(zmin < h) & (zmax > h)]
+        if len(tri) == 0:
+            continue
+        a = tri
+        b = np.roll(tri, -1, axis=1)  # edges (0,1), (1,2), (2,0)
+        za, zb = a[:, :, 2] - h, b[:, :, 2] - h
+        crosses = (za * zb) < 0
+        t = np.where(crosses, za / np.where(crosses, za - zb, 1.0), 0.0)
+        pts = a[:, :, :2] + t[..., None] * (b[:, :, :2] - a[:, :, :2])
+        two = crosses.sum(axis=1) == 2
+        # The two crossing edges of each cut triangle, in edge order.
+        idx = np.argsort(~crosses[two], axis=1, kind="stable")[:, :2]
+        rows = np.arange(two.sum())[:, None]
+        out.append(pts[two][rows, idx])
+    return np.concatenate(out) if out else np.zeros((0, 2, 2))
+
+
+def rasterise_segments(segments: np.ndarray, origin: np.ndarray, cell: float, shape: tuple[int, int]) -> np.ndarray:
+    """``(ny, nx)`` bool: cells touched by the segments (sampled every quarter cell)."""
+    mask = np.zeros(shape, dtype=bool)
+    if len(segments) == 0:
+        return mask
+    p0, p1 = segments[:, 0], segments[:, 1]
+    n = np.ceil(np.linalg.norm(p1 - p0, axis=1) / (0.25 * cell)).astype(np.int64) + 1
+    seg = np.repeat(np.arange(len(segments)), n)
+    start = np.repeat(np.cumsum(n) - n, n)
+    t = (np.arange(n.sum()) - start) / np.maximum(np.repeat(n, n) - 1, 1)
+    pts = p0[seg] + t[:, None] * (p1[seg] - p0[seg])
+    ij = np.floor((pts - origin) / cell).astype(np.int64)
+    ok = (ij[:, 0] >= 0) & (ij[:, 0] < shape[1]) & (ij[:, 1] >= 0) & (ij[:, 1] < shape[0])
+    mask[ij[ok, 1], ij[ok, 0]] = True
+    return mask
