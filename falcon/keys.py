@@ -59,6 +59,9 @@ R_POINTNAV = (REWARD_TERMS, "pointnav")
 R_COLLISION = (REWARD_TERMS, "collision")
 R_PROXIMITY = (REWARD_TERMS, "proximity")
 R_TRAJECTORY = (REWARD_TERMS, "trajectory")
+# episode totals so far (B, 1), written by the RewardSum transforms of falcon/envs/transforms/stack.py
+EPISODE_REWARD = "episode_reward"
+EPISODE_REWARD_TERMS = "episode_reward_terms"  # same leaf names as REWARD_TERMS
 
 # --- policy outputs ------------------------------------------------------------------
 LATENT = "latent"  # (B, hidden) δ_R, the recurrent core's output shared with aux heads
