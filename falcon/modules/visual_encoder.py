@@ -11,8 +11,9 @@ side, so that the flat size stays near 2048 whatever the input size: for the
 release's 128² ResNet input, ``s = 4`` and ``C = 128``.
 
 CNN path (habitat-baselines' ``SimpleCNN``): convs 8×8/4 (32), 4×4/2 (64),
-3×3/1 (32) with ReLUs, flatten, Linear -> hidden -> ReLU. Fast on CPU; needs
-inputs of at least 36 pixels per side.
+3×3/1 (32) with ReLUs, flatten, Linear -> hidden -> ReLU. Fast on CPU. Those
+kernels need at least 36 pixels per side; smaller images (e.g. 16² test envs)
+get padded 3×3 convs with strides 2, 2, 1 instead (:data:`CNN_LAYERS_SMALL`).
 
 Both accept any number of leading batch dims (``(B, ...)`` steps and
 ``(B, T, ...)`` sequences).
@@ -27,10 +28,13 @@ from falcon.errors import FalconInputError
 from falcon.modules.resnet import make_resnet
 from falcon.modules.variants import PolicyVariant
 
-__all__ = ["ResNetDepthEncoder", "SimpleCNNDepthEncoder", "make_depth_encoder", "CNN_LAYERS"]
+__all__ = ["ResNetDepthEncoder", "SimpleCNNDepthEncoder", "make_depth_encoder", "CNN_LAYERS", "CNN_LAYERS_SMALL"]
 
-#: (out_channels, kernel, stride) of the small CNN's conv layers
-CNN_LAYERS = ((32, 8, 4), (64, 4, 2), (32, 3, 1))
+#: (out_channels, kernel, stride, padding) of the small CNN's conv layers
+CNN_LAYERS = ((32, 8, 4, 0), (64, 4, 2, 0), (32, 3, 1, 0))
+#: the same widths for images under CNN_MIN_SIDE pixels per side
+CNN_LAYERS_SMALL = ((32, 3, 2, 1), (64, 3, 2, 1), (32, 3, 1, 1))
+CNN_MIN_SIDE = 36  # pixels; the smallest side CNN_LAYERS accept
 
 
 class _DepthEncoderBase(nn.Module):
@@ -99,15 +103,10 @@ class SimpleCNNDepthEncoder(_DepthEncoderBase):
         super().__init__(in_channels, height, width, avg_pool)
         layers: list[nn.Module] = []
         c, (h, w) = in_channels, self.input_hw
-        for out_c, k, s in CNN_LAYERS:
-            h, w = (h - k) // s + 1, (w - k) // s + 1
-            if h < 1 or w < 1:
-                raise FalconInputError(
-                    f"depth {height}x{width} (after pooling: {self.input_hw}) is too small for the small CNN; "
-                    "it needs at least 36 pixels per side",
-                    field="depth",
-                )
-            layers += [nn.Conv2d(c, out_c, kernel_size=k, stride=s), nn.ReLU(inplace=True)]
+        spec = CNN_LAYERS if min(h, w) >= CNN_MIN_SIDE else CNN_LAYERS_SMALL
+        for out_c, k, s, p in spec:
+            h, w = (h + 2 * p - k) // s + 1, (w + 2 * p - k) // s + 1
+            layers += [nn.Conv2d(c, out_c, kernel_size=k, stride=s, padding=p), nn.ReLU(inplace=True)]
             c = out_c
         self.convs = nn.Sequential(*layers)
         self.feature_shape = (c, h, w)

@@ -1,0 +1,80 @@
+"""Cut ``(B, T)`` sequences into episode segments and back, without Python loops.
+
+A row of a training minibatch is one environment's rollout; ``is_init`` marks
+the first step of every episode inside it (the row's first step starts a
+segment whatever its flag, since the previous steps are not in the batch).
+The auxiliary heads run their LSTMs and attention per segment, so nothing
+flows between two episodes of the same row, in either time direction.
+
+>>> import torch
+>>> is_init = torch.tensor([[True, False, True, False, False], [False, False, False, False, True]])
+>>> seg = EpisodeSegments.from_is_init(is_init)
+>>> seg.lengths.tolist(), seg.num_segments, seg.max_length
+([2, 3, 4, 1], 4, 4)
+>>> x = torch.arange(10.0).reshape(2, 5, 1)
+>>> seg.pad(x)[..., 0].tolist()
+[[0.0, 1.0, 0.0, 0.0], [2.0, 3.0, 4.0, 0.0], [5.0, 6.0, 7.0, 8.0], [9.0, 0.0, 0.0, 0.0]]
+>>> torch.equal(seg.unpad(seg.pad(x)), x)
+True
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+__all__ = ["EpisodeSegments"]
+
+
+@dataclass
+class EpisodeSegments:
+    """Where each step of a ``(B, T)`` batch sits in the padded ``(N, L)`` segment layout.
+
+    Attributes:
+        segment: ``(B, T)`` int64, global index of the step's segment (0..N-1, row-major).
+        position: ``(B, T)`` int64, index of the step inside its segment.
+        lengths: ``(N,)`` int64 steps per segment (on CPU, as ``pack_padded_sequence`` wants).
+        num_segments: N.
+        max_length: L, the longest segment.
+    """
+
+    segment: torch.Tensor
+    position: torch.Tensor
+    lengths: torch.Tensor
+    num_segments: int
+    max_length: int
+
+    @classmethod
+    def from_is_init(cls, is_init: torch.Tensor) -> EpisodeSegments:
+        """Segments of a ``(B, T)`` (or ``(B, T, 1)``) boolean episode-start mask."""
+        if is_init.dim() == 3:
+            is_init = is_init.squeeze(-1)
+        if is_init.dim() != 2:
+            raise ValueError(f"is_init must be (B, T) or (B, T, 1), got shape {tuple(is_init.shape)}")
+        starts = is_init.bool().clone()
+        starts[:, 0] = True
+        steps = torch.arange(starts.shape[1], device=starts.device).expand_as(starts)
+        local = starts.long().cumsum(dim=1) - 1
+        per_row = starts.long().sum(dim=1)
+        offset = per_row.cumsum(dim=0) - per_row
+        segment = local + offset[:, None]
+        start_step = torch.cummax(torch.where(starts, steps, torch.zeros_like(steps)), dim=1).values
+        position = steps - start_step
+        num_segments = int(per_row.sum())
+        lengths = torch.bincount(segment.reshape(-1), minlength=num_segments).cpu()
+        return cls(segment, position, lengths, num_segments, int(lengths.max()))
+
+    def pad(self, x: torch.Tensor) -> torch.Tensor:
+        """``(B, T, *F)`` -> ``(N, L, *F)``, zeros after each segment's end."""
+        out = x.new_zeros(self.num_segments, self.max_length, *x.shape[2:])
+        return out.index_put((self.segment, self.position), x)
+
+    def unpad(self, y: torch.Tensor) -> torch.Tensor:
+        """``(N, L, *F)`` -> ``(B, T, *F)``, the inverse of :meth:`pad`."""
+        return y[self.segment, self.position]
+
+    def valid(self) -> torch.Tensor:
+        """``(N, L)`` bool, True on real steps, False on padding."""
+        steps = torch.arange(self.max_length, device=self.segment.device)
+        return steps[None, :] < self.lengths.to(self.segment.device)[:, None]
