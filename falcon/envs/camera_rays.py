@@ -44,8 +44,8 @@ def fill_rays(
     origins: np.ndarray,  # (B * n * n, 3) float32, written
     directions: np.ndarray,  # (B * n * n, 3) float32, written
     tfar: np.ndarray,  # (B * n * n,) float32, written: max_depth (embree's far clip)
-    ray0: int,  # first flattened ray index to fill
-    ray1: int,  # one past the last
+    row0: int,  # first flattened image row (b * n + row) to fill
+    row1: int,  # one past the last
     lateral: np.ndarray,  # (n,) float64, see pixel_coefficients
     up: np.ndarray,  # (n,) float64
     cam: np.ndarray,  # (B, 3) float64 world camera position x, y, z
@@ -53,22 +53,29 @@ def fill_rays(
     sin_yaw: np.ndarray,  # (B,) float64
     max_depth: float,  # metres
 ) -> None:
-    """Write world-frame rays ``ray0 .. ray1`` of the flattened ``(B, row, col)`` batch.
+    """Write the world-frame rays of image rows ``row0 .. row1`` of the flattened ``(B, row)`` batch.
 
     Runs without the GIL so that the renderer's worker threads fill their own
     chunk of the batch in parallel.
     """
     n = lateral.shape[0]
-    per_image = n * n
-    for i in range(ray0, ray1):
-        b = i // per_image
-        p = i - b * per_image
-        row = p // n
-        lat = lateral[p - row * n]
-        directions[i, 0] = cos_yaw[b] - sin_yaw[b] * lat
-        directions[i, 1] = sin_yaw[b] + cos_yaw[b] * lat
-        directions[i, 2] = up[row]
-        origins[i, 0] = cam[b, 0]
-        origins[i, 1] = cam[b, 1]
-        origins[i, 2] = cam[b, 2]
-        tfar[i] = max_depth
+    lat32 = lateral.astype(np.float32)
+    far = np.float32(max_depth)
+    for g in range(row0, row1):
+        b = g // n
+        c_yaw = np.float32(cos_yaw[b])
+        s_yaw = np.float32(sin_yaw[b])
+        ox = np.float32(cam[b, 0])
+        oy = np.float32(cam[b, 1])
+        oz = np.float32(cam[b, 2])
+        dz = np.float32(up[g - b * n])
+        base = g * n
+        for c in range(n):
+            i = base + c
+            directions[i, 0] = c_yaw - s_yaw * lat32[c]
+            directions[i, 1] = s_yaw + c_yaw * lat32[c]
+            directions[i, 2] = dz
+            origins[i, 0] = ox
+            origins[i, 1] = oy
+            origins[i, 2] = oz
+            tfar[i] = far

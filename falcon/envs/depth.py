@@ -213,7 +213,7 @@ class DepthRenderer:
 
         def work(chunk: tuple[int, int, list[tuple[int, int, int]]]) -> None:
             row0, row1, calls = chunk
-            fill_rays(buf["origins"], buf["directions"], buf["tfar"], row0 * n, row1 * n,
+            fill_rays(buf["origins"], buf["directions"], buf["tfar"], row0, row1,
                       self._lateral, self._up, cam, cos_yaw, sin_yaw, self.max_depth)
             for scene, ray0, ray1 in calls:
                 self._scenes[scene].run(
