@@ -148,6 +148,18 @@ def load_mesh_file(path: Path) -> trimesh.Trimesh:
     return mesh
 
 
+def _procedural_meta(path: Path) -> dict:
+    """Metadata of a procedural scene (``NAME.json`` with ``family`` and ``seed``), else ``{}``."""
+    meta_path = path.with_suffix(".json")
+    if not meta_path.is_file():
+        return {}
+    try:
+        meta = json.loads(meta_path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        return {}  # some other JSON beside the mesh: not ours to judge
+    return meta if isinstance(meta, dict) and {"family", "seed"} <= meta.keys() else {}
+
+
 def load_scene(path, up: str | None = None, scale: float | None = None) -> Scene:
     """Load a scene file into the project frame (z up, metres).
 
@@ -183,4 +195,5 @@ def load_scene(path, up: str | None = None, scale: float | None = None) -> Scene
     mesh.apply_transform(to_project)
     log.info("loaded %s: %d triangles, up %s (%s)", path, len(mesh.faces), up_value, up_source)
     meta = {"up": up_value, "up_source": up_source, "scale": np.broadcast_to(scale_value, (3,)).tolist()}
+    meta.update(_procedural_meta(path))
     return Scene(mesh=mesh, name=path.stem, source=path, to_project=to_project, meta=meta)
