@@ -8,6 +8,8 @@ For B = 16 cameras in a furnished room at 64², 128² and 256²:
   normalisation). This is what any embree-based env step can at best reach.
 - render: ``DepthRenderer.render`` with 6 humans per camera, 2 threads, i.e.
   ray building + embree + exact cylinder compositing + normalisation.
+- gl: the same call with ``backend="gl"`` (OpenGL rasterisation, Mesa llvmpipe
+  through EGL on a CPU), when moderngl and EGL are available here.
 
 The two are timed alternately (one ceiling call, one render call, repeated) so
 that load from other processes hits both alike; medians are quoted. Target
@@ -29,6 +31,7 @@ from embreex import mesh_construction, rtcore_scene
 from benchmarks.common import table
 from falcon.envs.camera_rays import pixel_coefficients
 from falcon.envs.depth import DepthRenderer
+from falcon.envs.depth_gl import gl_available
 
 BATCH = 16
 HUMANS = 6
@@ -101,6 +104,7 @@ def run(quick: bool) -> str:
     floors = np.full(BATCH, floor_z)
     pool = ThreadPoolExecutor(THREADS)
     repeats = 5 if quick else 25
+    with_gl = gl_available()
 
     rows = []
     for n in RESOLUTIONS:
@@ -127,26 +131,38 @@ def run(quick: bool) -> str:
         direct = np.minimum(ceiling_scene.run(origins, dirs, renderer.max_depth, "DISTANCE"), renderer.max_depth)
         assert np.allclose(plain, direct / renderer.max_depth, atol=1e-5), "renderer and ceiling rays disagree"
 
-        t_ceiling, t_render, t_plain = _interleaved_medians([ceiling, render, render_no_humans], repeats)
-        rows.append([
-            f"{n}²",
-            f"{BATCH / t_ceiling:,.0f}",
-            f"{BATCH / t_plain:,.0f}",
-            f"{BATCH / t_render:,.0f}",
-            f"{t_ceiling / t_render:.0%}",
-        ])
+        fns = [ceiling, render, render_no_humans]
+        if with_gl:
+            gl_renderer = DepthRenderer([mesh], resolution=n, backend="gl")
+
+            def render_gl() -> None:
+                gl_renderer.render(scene_index, poses, floors, humans, mask)
+
+            fns.append(render_gl)
+        times = _interleaved_medians(fns, repeats)
+        t_ceiling, t_render, t_plain = times[:3]
+        row = [f"{n}²", f"{BATCH / t_ceiling:,.0f}", f"{BATCH / t_plain:,.0f}", f"{BATCH / t_render:,.0f}",
+               f"{t_ceiling / t_render:.0%}"]
+        if with_gl:
+            row += [f"{BATCH / times[3]:,.0f}", f"{t_ceiling / times[3]:.0%}"]
+            gl_renderer.close()
+        rows.append(row)
         renderer.close()
     pool.shutdown()
 
     header = ["resolution", "ceiling: raw embree, img/s", "render, no humans, img/s",
               f"render, {HUMANS} humans, img/s", "render / ceiling"]
+    if with_gl:
+        header += [f"gl backend, {HUMANS} humans, img/s", "gl / ceiling"]
+    gl_note = ("" if with_gl else
+               " The GL backend (moderngl + EGL) is not available on this machine, so it is not measured.")
     return "\n".join([
         "## Depth camera (embree ray casting + cylinder humans)",
         "",
         f"B = {BATCH} cameras in a {room_name} ({len(mesh.faces)} triangles), {THREADS} threads, "
         f"medians of {repeats} alternating calls. Ceiling = the same rays cast straight into embree "
         "(no ray building, humans or normalisation). Target: the env step >= 80% of the ceiling, "
-        "so the renderer alone close to 100%.",
+        "so the renderer alone close to 100%." + gl_note,
         "",
         table(header, rows),
     ])

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import pickle
 import re
+import sys
 
 import numpy as np
 import pytest
@@ -13,6 +14,7 @@ from trimesh.transformations import rotation_matrix, translation_matrix
 
 from falcon.envs.camera_rays import pixel_coefficients
 from falcon.envs.depth import DepthRenderer
+from falcon.envs.depth_gl import gl_available
 from falcon.errors import FalconInputError
 
 MAX_DEPTH = 10.0
@@ -262,3 +264,49 @@ def test_bad_render_input_names_the_argument():
         r.render(np.array([0]), np.zeros((1, 2)), np.zeros(1), None, None)
     with pytest.raises(FalconInputError, match="humans"):
         r.render(np.array([0]), np.zeros((1, 3)), np.zeros(1), np.zeros((1, 2)), None)
+
+
+# --- the GL rasterisation backend (skipped where moderngl / EGL are missing) -----------------
+
+needs_gl = pytest.mark.skipif(not gl_available(), reason="moderngl with an EGL driver is not available")
+
+
+@needs_gl
+def test_gl_backend_wall_reads_distance_everywhere():
+    pose = (1.3, -2.2, 0.7)
+    r = DepthRenderer([wall_ahead(3.7, *pose)], resolution=33, backend="gl")
+    np.testing.assert_allclose(render1(r, pose), 0.37, atol=1e-5)
+    r.close()
+
+
+@needs_gl
+def test_gl_backend_agrees_with_embree(shared_scenes):
+    room = trimesh.util.concatenate(
+        [box((12.0, 10.0, 0.1), (0.0, 0.0, -0.05))]
+        + [box((0.5 + 0.1 * k, 0.7, 0.4 + 0.15 * k), (-4.0 + 1.1 * k, (-1) ** k * 2.0, 0.2 + 0.075 * k)) for k in range(8)]
+    )
+    meshes = [room, trimesh.load(shared_scenes / "simple_room.glb", force="mesh")]
+    rng = np.random.default_rng(3)
+    n_env = 6
+    index = np.arange(n_env) % 2
+    poses = np.column_stack([rng.uniform(-3, 3, (n_env, 2)), rng.uniform(-math.pi, math.pi, n_env)])
+    humans = rng.uniform(-3, 3, (n_env, 4, 2))
+    floor_z = np.array([0.0, meshes[1].bounds[0, 2]])[index]
+    embree = DepthRenderer(meshes, resolution=48, num_threads=1).render(index, poses, floor_z, humans, None)
+    gl_renderer = DepthRenderer(meshes, resolution=48, backend="gl")
+    gl = gl_renderer.render(index, poses, floor_z, humans, None)
+    gl_renderer.close()
+    diff = np.abs(gl - embree)
+    assert (diff < 1e-4).mean() > 0.999  # only pixels on triangle edges may differ
+    assert (embree < 1.0).mean() > 0.3 and gl.min() >= 0.0 and gl.max() <= 1.0
+
+
+def test_gl_backend_missing_moderngl_is_one_clear_error(monkeypatch):
+    monkeypatch.setitem(sys.modules, "moderngl", None)  # import fails as if not installed
+    with pytest.raises(FalconInputError, match="field 'backend'.*moderngl.*embree"):
+        DepthRenderer([wall_ahead(3.0)], resolution=8, backend="gl")
+
+
+def test_unknown_backend_rejected():
+    with pytest.raises(FalconInputError, match="field 'backend'"):
+        DepthRenderer([wall_ahead(3.0)], resolution=8, backend="vulkan")

@@ -110,7 +110,7 @@ def composite_rows(
         row = g - b * n
         base = g * n
         for c in range(n):
-            out[g, c] = tfar[base + c] / max_depth
+            out[g, c] = min(tfar[base + c] / max_depth, 1.0)
         # The row's ray is inside the height slab for t in [s0, s1].
         slope = up[row]
         oz = cam[b, 2]

@@ -46,6 +46,7 @@ from falcon.errors import FalconInputError
 log = logging.getLogger(__name__)
 
 _WHERE = "DepthRenderer"
+BACKENDS = ("embree", "gl")
 
 
 def _default_threads() -> int:
@@ -68,8 +69,11 @@ class DepthRenderer:
         max_depth: metres; depth is clipped here and divided by it.
         human_radius: metres, radius of the upright cylinder drawn for a human.
         human_height: metres, height of that cylinder above the floor.
-        num_threads: ray-casting threads (None: every core this process may use).
+        num_threads: ray-casting threads (None: every core this process may use; embree backend).
         robust: embree's robust traversal (slower; removes rare single-pixel cracks on edges).
+        backend: ``"embree"`` (ray casting, pip-only, the default) or ``"gl"`` (OpenGL
+            rasterisation through EGL, :mod:`falcon.envs.depth_gl`; needs moderngl and an EGL
+            driver, checked here). Both composite the humans with the same exact kernel.
 
     ``render`` is not re-entrant: one call at a time per renderer (its buffers are reused).
 
@@ -92,8 +96,13 @@ class DepthRenderer:
         human_height: float = 1.7,
         num_threads: int | None = None,
         robust: bool = False,
+        backend: str = "embree",
     ):
         _check_config(meshes, resolution, hfov_deg, camera_height, max_depth, human_radius, human_height, num_threads)
+        if backend not in BACKENDS:
+            raise FalconInputError(f"invalid value {backend!r}; accepted: {' | '.join(BACKENDS)}", path=_WHERE,
+                                   field="backend")
+        self.backend = backend
         self.resolution = int(resolution)
         self.hfov_deg = float(hfov_deg)
         self.camera_height = float(camera_height)
@@ -113,9 +122,19 @@ class DepthRenderer:
     # -- construction ---------------------------------------------------------------
 
     def _setup(self) -> None:
-        """Build the embree scenes, the camera coefficients, the thread pool; warm the kernels."""
-        self._device = rtcore.EmbreeDevice()
+        """Build the embree scenes (or GL buffers), the camera coefficients, the thread pool; warm the kernels."""
+        self._lateral, self._up = pixel_coefficients(self.resolution, self.hfov_deg)
+        self._buffers: dict[tuple[int, int], dict[str, np.ndarray]] = {}
+        self._pool = None
         self._scenes = []
+        self._gl = None
+        if self.backend == "gl":
+            from falcon.envs.depth_gl import GLDepthRasteriser
+
+            self._gl = GLDepthRasteriser(self._triangles, self.resolution, self.hfov_deg, self.max_depth)
+            self._warm_up()
+            return
+        self._device = rtcore.EmbreeDevice()
         probe_o = np.zeros((1, 3), np.float32)
         probe_d = np.array([[1.0, 0.0, 0.0]], np.float32)
         for tris in self._triangles:
@@ -123,9 +142,7 @@ class DepthRenderer:
             mesh_construction.TriangleMesh(scene, tris)
             scene.run(probe_o, probe_d, query="DISTANCE")  # commits the BVH now, not in the hot path
             self._scenes.append(scene)
-        self._lateral, self._up = pixel_coefficients(self.resolution, self.hfov_deg)
         self._pool = ThreadPoolExecutor(self.num_threads - 1, thread_name_prefix="depth") if self.num_threads > 1 else None
-        self._buffers: dict[tuple[int, int], dict[str, np.ndarray]] = {}
         self._warm_up()
         log.debug("depth renderer: %d scenes, %d^2 px, %d threads", len(self._scenes), self.resolution, self.num_threads)
 
@@ -134,10 +151,13 @@ class DepthRenderer:
         self.render(np.zeros(1, np.int64), np.zeros((1, 3)), np.zeros(1), np.zeros((1, 1, 2)), np.ones((1, 1), bool))
 
     def close(self) -> None:
-        """Stop the worker threads (idempotent)."""
+        """Stop the worker threads and free the GL context (idempotent)."""
         if getattr(self, "_pool", None) is not None:
             self._pool.shutdown(wait=True)
             self._pool = None
+        if getattr(self, "_gl", None) is not None:
+            self._gl.release()
+            self._gl = None
 
     def __enter__(self) -> DepthRenderer:
         return self
@@ -153,7 +173,7 @@ class DepthRenderer:
     def __getstate__(self) -> dict:
         # Embree scenes and threads cannot be pickled (multi-process envs); rebuilt on load.
         state = self.__dict__.copy()
-        for key in ("_device", "_scenes", "_pool", "_buffers"):
+        for key in ("_device", "_scenes", "_pool", "_buffers", "_gl"):
             state.pop(key, None)
         return state
 
@@ -209,6 +229,11 @@ class DepthRenderer:
             buf["t_in"], buf["t_out"], buf["col_lo"], buf["col_hi"],
         )
         rows = out.reshape(n_env * n, n)
+        if self._gl is not None:
+            self._gl.render(buf["tfar"], scene_index, cam, cos_yaw, sin_yaw)
+            composite_rows(rows, buf["tfar"], 0, n_env * n, self._up, cam, floor_z, self.human_height,
+                           buf["t_in"], buf["t_out"], buf["col_lo"], buf["col_hi"], self.max_depth)
+            return out
         chunks = self._plan(scene_index, n_env)
 
         def work(chunk: tuple[int, int, list[tuple[int, int, int]]]) -> None:
