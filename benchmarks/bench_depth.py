@@ -1,6 +1,6 @@
 """Depth camera throughput against the raw embree ray-casting ceiling, measured in the same run.
 
-For B = 16 cameras in a furnished room at 64², 128² and 256²:
+For B = 16 cameras at navigable points of a procedural furnished home, 64², 128² and 256²:
 
 - ceiling: the same camera rays (precomputed once) cast straight into one
   embreex scene (``EmbreeScene.run(..., query="DISTANCE")``), the batch split in
@@ -11,7 +11,7 @@ For B = 16 cameras in a furnished room at 64², 128² and 256²:
 - gl: the same call with ``backend="gl"`` (OpenGL rasterisation, Mesa llvmpipe
   through EGL on a CPU), when moderngl and EGL are available here.
 
-The two are timed alternately (one ceiling call, one render call, repeated) so
+All are timed alternately (one call of each, repeated) so
 that load from other processes hits both alike; medians are quoted. Target
 (issue 4): the whole env step must reach >= 80% of the ceiling, so the renderer
 alone should be close to 100%.
@@ -25,13 +25,14 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
-import trimesh
 from embreex import mesh_construction, rtcore_scene
 
 from benchmarks.common import table
 from falcon.envs.camera_rays import pixel_coefficients
 from falcon.envs.depth import DepthRenderer
 from falcon.envs.depth_gl import gl_available
+from falcon.envs.navgrid import build_navgrid
+from falcon.envs.procedural import generate_scene
 
 BATCH = 16
 HUMANS = 6
@@ -39,27 +40,14 @@ THREADS = 2
 RESOLUTIONS = (64, 128, 256)
 
 
-def _room() -> tuple[trimesh.Trimesh, str]:
-    """The procedural 'home' scene 0 when the generator exists, else a furnished room of boxes."""
-    try:
-        from falcon.envs.procedural import generate_scene
-    except ImportError:
-        return _box_room(seed=0), "box room 10 x 8 m with 55 furniture boxes"
+def _room_and_poses(rng: np.random.Generator):
+    """The procedural 'home' scene 0, B robot poses and B x 6 humans at navigable points."""
     scene = generate_scene("home", 0)
-    return scene.mesh, "procedural home, seed 0"
-
-
-def _box_room(seed: int) -> trimesh.Trimesh:
-    """A 10 x 8 m room: floor, 2.5 m walls, 55 random furniture boxes (~720 triangles)."""
-    rng = np.random.default_rng(seed)
-    parts = [trimesh.creation.box((10.0, 8.0, 0.1), trimesh.transformations.translation_matrix((0, 0, -0.05)))]
-    for cx, cy, sx, sy in ((0, 4, 10, 0.2), (0, -4, 10, 0.2), (5, 0, 0.2, 8), (-5, 0, 0.2, 8)):
-        parts.append(trimesh.creation.box((sx, sy, 2.5), trimesh.transformations.translation_matrix((cx, cy, 1.25))))
-    for _ in range(55):
-        sx, sy, sz = rng.uniform(0.3, 1.5, 3)
-        centre = (rng.uniform(-4.5, 4.5), rng.uniform(-3.5, 3.5), sz / 2)
-        parts.append(trimesh.creation.box((sx, sy, sz), trimesh.transformations.translation_matrix(centre)))
-    return trimesh.util.concatenate(parts)
+    grid = build_navgrid(scene.mesh)
+    robots = grid.sample_navigable(rng, BATCH)
+    poses = np.column_stack([robots, rng.uniform(-math.pi, math.pi, BATCH)])
+    humans = grid.sample_navigable(rng, BATCH * HUMANS).reshape(BATCH, HUMANS, 2)
+    return scene.mesh, grid.floor_z, poses, humans
 
 
 def _camera_rays(poses: np.ndarray, floor_z: float, n: int, camera_height: float) -> tuple[np.ndarray, np.ndarray]:
@@ -93,12 +81,7 @@ def _interleaved_medians(fns, repeats: int, warmup: int = 2) -> list[float]:
 
 
 def run(quick: bool) -> str:
-    mesh, room_name = _room()
-    rng = np.random.default_rng(0)
-    lo, hi = mesh.bounds[0, :2] + 1.0, mesh.bounds[1, :2] - 1.0
-    floor_z = float(mesh.bounds[0, 2])
-    poses = np.column_stack([rng.uniform(lo, hi, (BATCH, 2)), rng.uniform(-math.pi, math.pi, BATCH)])
-    humans = rng.uniform(lo, hi, (BATCH, HUMANS, 2))
+    mesh, floor_z, poses, humans = _room_and_poses(np.random.default_rng(0))
     mask = np.ones((BATCH, HUMANS), bool)
     scene_index = np.zeros(BATCH, np.int64)
     floors = np.full(BATCH, floor_z)
@@ -159,7 +142,7 @@ def run(quick: bool) -> str:
     return "\n".join([
         "## Depth camera (embree ray casting + cylinder humans)",
         "",
-        f"B = {BATCH} cameras in a {room_name} ({len(mesh.faces)} triangles), {THREADS} threads, "
+        f"B = {BATCH} cameras at navigable points of the procedural home, seed 0 ({len(mesh.faces)} triangles), {THREADS} threads, "
         f"medians of {repeats} alternating calls. Ceiling = the same rays cast straight into embree "
         "(no ray building, humans or normalisation). Target: the env step >= 80% of the ceiling, "
         "so the renderer alone close to 100%." + gl_note,

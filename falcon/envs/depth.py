@@ -1,4 +1,4 @@
-"""The robot's depth camera: embree ray casting of the static scene plus exact cylinder humans.
+"""The robot's depth camera: ray casting (embree) of the static scene plus exact cylinder humans.
 
 A level pinhole camera at ``floor_z + camera_height`` above the robot's position,
 looking along its yaw, square image, row 0 at the top. Pixels hold the z-depth
@@ -21,6 +21,10 @@ How it is fast on a CPU (see ``benchmarks/bench_depth.py``):
   renders one share itself.
 - Humans are composited analytically (:mod:`falcon.envs.cylinders`), per column
   rather than per pixel, so six humans cost a few per cent of the ray casting.
+
+``backend="gl"`` swaps the embree ray casting for OpenGL rasterisation of the
+static scene (:mod:`falcon.envs.depth_gl`, moderngl + EGL, optional); the humans
+are composited by the same kernel, and a test checks the two images agree.
 
 Embree's non-robust traversal is the default (``robust=False``): on four furnished
 rooms x 100 random views at 128² it differed from the robust mode in 2 of 6.5
