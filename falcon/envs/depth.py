@@ -245,10 +245,12 @@ class DepthRenderer:
             fill_rays(buf["origins"], buf["directions"], buf["tfar"], row0, row1,
                       self._lateral, self._up, cam, cos_yaw, sin_yaw, self.max_depth)
             for scene, ray0, ray1 in calls:
-                self._scenes[scene].run(
-                    buf["origins"][ray0:ray1], buf["directions"][ray0:ray1],
-                    dists=buf["tfar"][ray0:ray1], query="DISTANCE",
+                tfar = buf["tfar"][ray0:ray1]
+                hit = self._scenes[scene].run(
+                    buf["origins"][ray0:ray1], buf["directions"][ray0:ray1], dists=tfar, query="DISTANCE",
                 )
+                if hit is not tfar:  # embreex 4.4 writes into `dists` in place; copy if a version does not
+                    tfar[:] = hit
             composite_rows(rows, buf["tfar"], row0, row1, self._up, cam, floor_z, self.human_height,
                            buf["t_in"], buf["t_out"], buf["col_lo"], buf["col_hi"], self.max_depth)
 
