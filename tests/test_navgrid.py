@@ -178,9 +178,13 @@ def test_build_navgrid_from_a_mesh():
     blocked = 0.25 + 1.0 + 0.8  # footprints of the low box, tall box and table top
     assert grid.free_area_m2 == pytest.approx(24.0 - blocked, abs=0.4)  # wall line ~0.1 m² + edges
     for xy, expected in [([1.25, 1.25], False), ([3.5, 1.5], False), ([1.5, 3.25], True),
-                         ([5.0, 3.4], False), ([1.0, 2.5], False), ([2.5, 0.5], True)]:
+                         ([5.0, 3.4], False), ([2.5, 0.5], True)]:
         iy, ix = grid.world_to_cell(xy)
         assert grid.free[iy, ix] == expected, xy
+    # The zero-thickness wall on the grid line y = 2.5 blocks the cells on one side of it.
+    below, above = grid.world_to_cell([[1.0, 2.475], [1.0, 2.525]])
+    assert not (grid.free[tuple(below)] and grid.free[tuple(above)])
+    assert np.all(~grid.free[below[0], 1:40] | ~grid.free[above[0], 1:40])
     assert not grid.free[grid.world_to_cell([-0.2, 1.0])[0], 0]  # off the floor
 
 

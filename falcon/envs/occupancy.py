@@ -111,8 +111,12 @@ def free_mask_from_mesh(
     free = (floor_ok & ~inside).reshape(ny, nx)
     heights = floor_z + np.arange(min_obstacle_height, robot_height + 1e-9, slice_spacing)
     heights = np.append(heights[heights < top], top)
-    segments = slice_segments(mesh.triangles, heights + 1.1e-6)  # off exact vertex heights
-    free &= ~rasterise_segments(segments, origin, cell, (ny, nx))
+    segments, normals = slice_segments(mesh.triangles, mesh.face_normals, heights + 1.1e-6)  # off vertex heights
+    # Vertical faces give the same segment in every slice: rasterise each once.
+    key = np.round(np.concatenate([segments.reshape(-1, 4), normals], axis=1), 6)
+    _, first = np.unique(key, axis=0, return_index=True)
+    segments, normals = segments[first], normals[first]
+    free &= ~rasterise_segments(segments, normals, origin, cell, (ny, nx))
     return free, origin, floor_z
 
 
@@ -128,13 +132,17 @@ def _plane_height(mesh: trimesh.Trimesh, tri: np.ndarray, xy: np.ndarray) -> np.
     return z
 
 
-def slice_segments(triangles: np.ndarray, heights: np.ndarray) -> np.ndarray:
-    """``(S, 2, 2)`` x, y segments where the planes ``z = h`` cut the triangles ``(F, 3, 3)``."""
-    out = []
+def slice_segments(triangles: np.ndarray, face_normals: np.ndarray, heights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Where the planes ``z = h`` cut the triangles ``(F, 3, 3)``.
+
+    Returns ``(S, 2, 2)`` x, y segments and ``(S, 2)`` x, y of their faces' normals.
+    """
+    out, out_n = [], []
     zmin = triangles[:, :, 2].min(axis=1)
     zmax = triangles[:, :, 2].max(axis=1)
     for h in heights:
-        tri = triangles[(zmin < h) & (zmax > h)]
+        cut = (zmin < h) & (zmax > h)
+        tri = triangles[cut]
         if len(tri) == 0:
             continue
         a = tri
@@ -148,20 +156,34 @@ def slice_segments(triangles: np.ndarray, heights: np.ndarray) -> np.ndarray:
         idx = np.argsort(~crosses[two], axis=1, kind="stable")[:, :2]
         rows = np.arange(two.sum())[:, None]
         out.append(pts[two][rows, idx])
-    return np.concatenate(out) if out else np.zeros((0, 2, 2))
+        out_n.append(face_normals[cut][two, :2])
+    if not out:
+        return np.zeros((0, 2, 2)), np.zeros((0, 2))
+    return np.concatenate(out), np.concatenate(out_n)
 
 
-def rasterise_segments(segments: np.ndarray, origin: np.ndarray, cell: float, shape: tuple[int, int]) -> np.ndarray:
-    """``(ny, nx)`` bool: cells touched by the segments (sampled every quarter cell)."""
+def rasterise_segments(segments: np.ndarray, normals: np.ndarray, origin: np.ndarray, cell: float,
+                       shape: tuple[int, int]) -> np.ndarray:
+    """``(ny, nx)`` bool: cells touched by the segments (sampled every quarter cell).
+
+    Samples move a hair against their face's normal, into the solid: a box face
+    lying exactly on a grid line then marks the cell inside the box, not the
+    free cell beside it.
+    """
     mask = np.zeros(shape, dtype=bool)
     if len(segments) == 0:
         return mask
     p0, p1 = segments[:, 0], segments[:, 1]
-    n = np.ceil(np.linalg.norm(p1 - p0, axis=1) / (0.25 * cell)).astype(np.int64) + 1
+    length = np.linalg.norm(p1 - p0, axis=1)
+    # Ends pulled in by a hair too: a box corner on a grid vertex marks only the box's cell.
+    pull = (np.minimum(1e-3 * cell, length / 2) / np.maximum(length, 1e-12))[:, None] * (p1 - p0)
+    p0, p1 = p0 + pull, p1 - pull
+    n = np.ceil(length / (0.25 * cell)).astype(np.int64) + 1
     seg = np.repeat(np.arange(len(segments)), n)
     start = np.repeat(np.cumsum(n) - n, n)
     t = (np.arange(n.sum()) - start) / np.maximum(np.repeat(n, n) - 1, 1)
-    pts = p0[seg] + t[:, None] * (p1[seg] - p0[seg])
+    nrm = normals / np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-12)
+    pts = p0[seg] + t[:, None] * (p1[seg] - p0[seg]) - (1e-3 * cell) * nrm[seg]
     ij = np.floor((pts - origin) / cell).astype(np.int64)
     ok = (ij[:, 0] >= 0) & (ij[:, 0] < shape[1]) & (ij[:, 1] >= 0) & (ij[:, 1] < shape[0])
     mask[ij[ok, 1], ij[ok, 0]] = True
