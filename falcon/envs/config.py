@@ -36,6 +36,9 @@ class EnvConfig:
     end_on_human_collision: bool = True  # terminate the episode when the robot touches a human
     humans_avoid_robot: bool = False  # humans treat the robot as an ORCA agent
     env_reward: str = "zero"  # the env's own reward: zero (transforms add the terms) | pointnav
+    pointnav_progress: float = 1.5  # β_d, reward per metre of geodesic progress (env_reward=pointnav only)
+    pointnav_slack: float = 0.002  # r_slack, penalty per step (env_reward=pointnav only)
+    pointnav_success: float = 10.0  # β_succ, reward on success (env_reward=pointnav only)
     episode_order: str = "random"  # random (training) | sequential (evaluation: each episode once, in order)
     psc_distance: float = 1.0  # metres, PSC counts steps with every human at least this far
     renderer_threads: int | None = None  # ray-casting threads (None: all cores)

@@ -1,0 +1,93 @@
+"""A single-environment gymnasium view of the simulator, for users outside TorchRL.
+
+``gymnasium.make("falcon/SocialNav-v0", **EnvConfig fields)`` (after
+``import falcon.envs``) gives a ``Dict`` observation of the policy inputs only
+(``depth``, ``pointgoal``, ``prev_action``); privileged state (humans, futures,
+collisions, geodesic distance) is in ``info["privileged"]`` and the SPEC §8
+metrics in ``info["episode_metrics"]`` when an episode ends. The reward is the
+SPEC §4 PointNav reward (``env.pointnav_*`` weights); the social terms are
+TorchRL transforms (:mod:`falcon.envs.transforms`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from falcon.envs.config import EnvConfig
+from falcon.envs.robot import NUM_ACTIONS
+from falcon.envs.simulator import SimWorld, SocialNavSimulator
+from falcon.errors import FalconInputError
+
+ENV_ID = "falcon/SocialNav-v0"
+
+
+class SocialNavGymEnv(gym.Env):
+    """One SocialNav sub-environment behind the gymnasium API."""
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, world: SimWorld | None = None, **config):
+        from falcon.envs.make_env import make_world
+
+        names = {f.name for f in dataclasses.fields(EnvConfig)}
+        unknown = sorted(set(config) - names)
+        if unknown:
+            raise FalconInputError(f"unknown option(s) {unknown}; accepted: {sorted(names)}", path=ENV_ID)
+        config.setdefault("num_envs", 1)
+        if config["num_envs"] != 1:
+            raise FalconInputError("the gymnasium env holds one sub-environment; use SocialNavEnv for batches",
+                                   path=ENV_ID, field="num_envs")
+        cfg = EnvConfig(**config).validate()
+        self.sim = SocialNavSimulator(world or make_world(cfg), cfg)
+        r = cfg.resolution
+        self.observation_space = spaces.Dict({
+            "depth": spaces.Box(0.0, 1.0, (1, r, r), np.float32),
+            "pointgoal": spaces.Box(-np.inf, np.inf, (3,), np.float32),
+            "prev_action": spaces.Discrete(NUM_ACTIONS + 1),
+        })
+        self.action_space = spaces.Discrete(NUM_ACTIONS)
+
+    def _obs(self) -> dict:
+        return {
+            "depth": self.sim.depth[:1].copy(),
+            "pointgoal": self.sim.pointgoal()[0].astype(np.float32),
+            "prev_action": int(self.sim.prev_action[0]),
+        }
+
+    def _info(self) -> dict:
+        sim = self.sim
+        info = {"privileged": {
+            "human_pos_world": np.where(sim.crowd.mask[0, :, None], sim.crowd.positions[0], 0.0),
+            "human_mask": sim.crowd.mask[0].copy(),
+            "human_future": sim.human_futures_robot_frame()[0],
+            "human_dist": sim.human_distances()[0],
+            "robot_pose": sim.pose[0].copy(),
+            "goal_world": sim.goal[0].copy(),
+            "geodesic_to_goal": float(sim.geodesic[0]),
+            "static_collision": bool(sim.static_collision[0]),
+            "human_collision": bool(sim.human_collision[0]),
+            "episode_id": sim.world.episodes[sim.episode_index[0]].episode_id,
+        }}
+        if sim.done[0]:
+            info["episode_metrics"] = {k: float(v[0]) for k, v in sim.episode_metrics().items()}
+        return info
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        if seed is not None:
+            self.sim.seed(seed)
+        self.sim.reset()
+        return self._obs(), self._info()
+
+    def step(self, action):
+        if not self.action_space.contains(int(action)):
+            raise FalconInputError(f"action {action!r} outside 0..{NUM_ACTIONS - 1}", path=ENV_ID, field="action")
+        sim, cfg = self.sim, self.sim.cfg
+        sim.step(np.array([int(action)]))
+        reward = float(-cfg.pointnav_progress * sim.geodesic_delta[0] - cfg.pointnav_slack
+                       + cfg.pointnav_success * sim.success[0])
+        return self._obs(), reward, bool(sim.terminated[0]), bool(sim.truncated[0]), self._info()

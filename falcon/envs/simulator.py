@@ -1,0 +1,231 @@
+"""The batched SocialNav simulator: B robots, each in its own scene and episode, arrays only.
+
+One :class:`SocialNavSimulator` steps every sub-environment at once: robot motion
+on the navigation grids, the ORCA crowd, swept human-collision checks, geodesic
+progress, termination, SPEC §8 metrics and the depth camera. It knows nothing of
+torch; :class:`falcon.envs.socialnav_env.SocialNavEnv` wraps it for TorchRL and
+:mod:`falcon.envs.gym_env` for gymnasium.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections import OrderedDict
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from falcon.envs.config import EnvConfig
+from falcon.envs.crowd import Crowd, CrowdConfig
+from falcon.envs.depth import DepthRenderer
+from falcon.envs.metrics import EpisodeMetricsAccumulator, MetricsConfig
+from falcon.envs.robot import STOP, RobotConfig, RobotMotion, human_collisions
+from falcon.errors import FalconInputError
+
+log = logging.getLogger(__name__)
+
+_FIELD_CACHE_SIZE = 256  # geodesic fields kept per simulator (one per episode goal)
+
+
+@dataclass
+class SimWorld:
+    """The static part of a batch: scenes with their grids, obstacles and the episodes on them."""
+
+    scenes: list  # falcon.envs.scene.Scene, index = scene_index
+    navgrids: list  # falcon.envs.navgrid.NavGrid per scene
+    obstacle_sets: list  # falcon.envs.obstacles.ObstacleSet per scene (ORCA obstacles)
+    episodes: list  # falcon.envs.episodes.Episode
+    episode_scene: np.ndarray  # (n_episodes,) int64 scene index of each episode
+
+    @classmethod
+    def build(cls, scenes: Sequence, navgrids: Sequence, obstacle_sets: Sequence, episodes: Sequence) -> SimWorld:
+        if not episodes:
+            raise FalconInputError("no episodes: the split is empty", field="episodes")
+        by_id = {s.name: k for k, s in enumerate(scenes)}
+        missing = sorted({e.scene_id for e in episodes} - set(by_id))
+        if missing:
+            raise FalconInputError(
+                f"episodes name scenes that were not loaded: {missing[:5]}; loaded: {sorted(by_id)[:10]}",
+                field="scene_id",
+            )
+        episode_scene = np.array([by_id[e.scene_id] for e in episodes], dtype=np.int64)
+        return cls(list(scenes), list(navgrids), list(obstacle_sets), list(episodes), episode_scene)
+
+
+class SocialNavSimulator:
+    """B sub-environments over a :class:`SimWorld`, stepped with arrays."""
+
+    def __init__(self, world: SimWorld, cfg: EnvConfig, robot: RobotConfig | None = None,
+                 crowd: CrowdConfig | None = None, seed: int = 0):
+        self.cfg = cfg.validate()
+        self.world = world
+        self.robot_cfg = robot or RobotConfig(dt=cfg.dt)
+        if abs(self.robot_cfg.dt - cfg.dt) > 1e-12:
+            raise FalconInputError(f"robot dt {self.robot_cfg.dt} s differs from env dt {cfg.dt} s", field="env.dt")
+        b, m = cfg.num_envs, cfg.max_humans
+        self.num_envs, self.max_humans, self.horizon = b, m, cfg.future_horizon
+        self.rng = np.random.default_rng(seed)
+        self.motion = RobotMotion(world.navgrids, self.robot_cfg)
+        self.crowd = Crowd(b, m, crowd or CrowdConfig(dt=cfg.dt, avoid_robot=cfg.humans_avoid_robot))
+        self.renderer = DepthRenderer([s.mesh for s in world.scenes], resolution=cfg.resolution,
+                                      num_threads=cfg.renderer_threads)
+        self.metrics = EpisodeMetricsAccumulator(b, MetricsConfig(
+            success_distance=cfg.success_distance, personal_space=cfg.psc_distance,
+            collision_distance=self.robot_cfg.radius + self.crowd.cfg.human_radius,
+            robot_speed=self.robot_cfg.speed, dt=cfg.dt))
+        self._floor_z = np.array([g.floor_z for g in world.navgrids])
+        self._fields: OrderedDict[int, np.ndarray] = OrderedDict()
+        self._next_episode = 0
+        # per-sub-environment state
+        self.episode_index = np.zeros(b, dtype=np.int64)
+        self.scene_index = np.zeros(b, dtype=np.int64)
+        self.pose = np.zeros((b, 3))
+        self.goal = np.zeros((b, 2))
+        self.steps = np.zeros(b, dtype=np.int64)
+        self.prev_action = np.zeros(b, dtype=np.int64)
+        self.geodesic = np.zeros(b)
+        self.geodesic_delta = np.zeros(b)
+        self.static_collision = np.zeros(b, dtype=bool)
+        self.human_collision = np.zeros(b, dtype=bool)
+        self.success = np.zeros(b, dtype=bool)
+        self.terminated = np.zeros(b, dtype=bool)
+        self.truncated = np.zeros(b, dtype=bool)
+        self.depth = np.ones((b, cfg.resolution, cfg.resolution), np.float32)
+
+    # --- episodes ------------------------------------------------------------------
+    def seed(self, seed: int) -> None:
+        """Reseed the episode sampler and the crowd's randomness; restart sequential order."""
+        self.rng = np.random.default_rng(seed)
+        self._next_episode = 0
+
+    def _pick_episodes(self, n: int) -> np.ndarray:
+        total = len(self.world.episodes)
+        if self.cfg.episode_order == "sequential":
+            idx = (self._next_episode + np.arange(n)) % total
+            self._next_episode += n
+            return idx
+        return self.rng.integers(0, total, size=n)
+
+    def _field(self, episode: int) -> np.ndarray:
+        field = self._fields.get(episode)
+        if field is None:
+            grid = self.world.navgrids[self.world.episode_scene[episode]]
+            field = grid.geodesic_field(self.world.episodes[episode].goal)
+            self._fields[episode] = field
+            if len(self._fields) > _FIELD_CACHE_SIZE:
+                self._fields.popitem(last=False)
+        else:
+            self._fields.move_to_end(episode)
+        return field
+
+    def _geodesic_now(self, envs: np.ndarray) -> np.ndarray:
+        out = np.empty(len(envs))
+        for k, i in enumerate(envs):
+            grid = self.world.navgrids[self.scene_index[i]]
+            out[k] = grid.geodesic_distance(self._field(self.episode_index[i]), self.pose[i, :2])
+        return out
+
+    # --- reset / step ----------------------------------------------------------------
+    def reset(self, mask: np.ndarray | None = None) -> None:
+        """Start new episodes in the sub-environments where ``mask`` (B,) is True (all if None)."""
+        mask = np.ones(self.num_envs, bool) if mask is None else np.asarray(mask, bool).reshape(self.num_envs)
+        envs = np.flatnonzero(mask)
+        if len(envs) == 0:
+            return
+        picked = self._pick_episodes(len(envs))
+        eps = [self.world.episodes[k] for k in picked]
+        self.episode_index[envs] = picked
+        self.scene_index[envs] = self.world.episode_scene[picked]
+        self.pose[envs, :2] = [e.start for e in eps]
+        self.pose[envs, 2] = [e.start_yaw for e in eps]
+        self.goal[envs] = [e.goal for e in eps]
+        self.steps[envs] = 0
+        self.prev_action[envs] = 0
+        self.static_collision[envs] = False
+        self.human_collision[envs] = False
+        self.success[envs] = False
+        self.terminated[envs] = False
+        self.truncated[envs] = False
+        self.geodesic_delta[envs] = 0.0
+        self.geodesic[envs] = self._geodesic_now(envs)
+        if self.cfg.humans:
+            waypoints = [e.human_waypoints[: self.max_humans] for e in eps]
+            speeds = [e.human_speeds[: self.max_humans] for e in eps]
+        else:
+            waypoints = [np.zeros((0, 3, 2)) for _ in eps]
+            speeds = [np.zeros(0) for _ in eps]
+        grids = [self.world.navgrids[s] for s in self.scene_index[envs]]
+        obstacles = [self.world.obstacle_sets[s] for s in self.scene_index[envs]]
+        self.crowd.reset(envs, grids, obstacles, waypoints, speeds, self.rng)
+        # ℓ* is the geodesic start distance on this simulator's own grid.
+        self.metrics.reset(mask, self.pose[:, :2], self.geodesic)
+        self._render(envs)
+
+    def step(self, actions: np.ndarray) -> None:
+        """Advance every sub-environment by one action (B,) in 0..3."""
+        actions = np.asarray(actions).astype(np.int64).reshape(self.num_envs)
+        p0 = self.pose[:, :2].copy()
+        self.pose, self.static_collision = self.motion.step(self.pose, actions, self.scene_index)
+        q0 = self.crowd.positions.copy()
+        self.crowd.step(self.cfg.dt, robot_pos=self.pose[:, :2] if self.cfg.humans_avoid_robot else None)
+        hits = human_collisions(p0, self.pose[:, :2], q0, self.crowd.positions, self.crowd.mask,
+                                robot_radius=self.robot_cfg.radius, human_radius=self.crowd.cfg.human_radius)
+        self.human_collision = hits.any(axis=-1)
+        every = np.arange(self.num_envs)
+        new_geo = self._geodesic_now(every)
+        self.geodesic_delta = new_geo - self.geodesic
+        self.geodesic = new_geo
+        self.steps += 1
+        self.prev_action = actions + 1
+        stop = actions == STOP
+        self.success = stop & (self.geodesic < self.cfg.success_distance)
+        self.terminated = stop | (self.human_collision & self.cfg.end_on_human_collision)
+        self.truncated = (self.steps >= self.cfg.max_steps) & ~self.terminated
+        self.metrics.update(self.pose[:, :2], self.human_distances(), self.crowd.mask,
+                            collided=self.human_collision, stop_called=stop)
+        self._render(every)
+
+    def _render(self, envs: np.ndarray) -> None:
+        if len(envs) == self.num_envs:
+            self.renderer.render(self.scene_index, self.pose, self._floor_z[self.scene_index],
+                                 self.crowd.positions, self.crowd.mask, out=self.depth)
+        else:
+            self.depth[envs] = self.renderer.render(self.scene_index[envs], self.pose[envs],
+                                                    self._floor_z[self.scene_index[envs]],
+                                                    self.crowd.positions[envs], self.crowd.mask[envs])
+
+    # --- views -----------------------------------------------------------------------
+    @property
+    def done(self) -> np.ndarray:
+        return self.terminated | self.truncated
+
+    def to_robot_frame(self, xy: np.ndarray) -> np.ndarray:
+        """World points (B, ..., 2) into each robot's frame (x forward, y left)."""
+        c, s = np.cos(self.pose[:, 2]), np.sin(self.pose[:, 2])
+        shape = (self.num_envs,) + (1,) * (xy.ndim - 2)
+        rel = xy - self.pose[:, :2].reshape(shape + (2,))
+        c, s = c.reshape(shape), s.reshape(shape)
+        return np.stack([c * rel[..., 0] + s * rel[..., 1], -s * rel[..., 0] + c * rel[..., 1]], axis=-1)
+
+    def human_distances(self) -> np.ndarray:
+        """(B, M) centre distances robot-human (metres); +inf for absent humans."""
+        d = np.linalg.norm(self.crowd.positions - self.pose[:, None, :2], axis=-1)
+        return np.where(self.crowd.mask, d, np.inf)
+
+    def pointgoal(self) -> np.ndarray:
+        """(B, 3) [d, cos θ, sin θ] of the goal in the robot frame."""
+        rel = self.to_robot_frame(self.goal)
+        d = np.linalg.norm(rel, axis=-1)
+        theta = np.arctan2(rel[:, 1], rel[:, 0])
+        return np.stack([d, np.cos(theta), np.sin(theta)], axis=-1)
+
+    def human_futures_robot_frame(self) -> np.ndarray:
+        """(B, M, H, 2) time-indexed futures in the robot frame; 0 where absent."""
+        fut = self.to_robot_frame(self.crowd.futures(self.horizon, self.cfg.dt))
+        return np.where(self.crowd.mask[:, :, None, None], fut, 0.0)
+
+    def episode_metrics(self) -> dict[str, np.ndarray]:
+        values = self.metrics.values(self.success)
+        values["episode_index"] = self.episode_index.copy()
+        return values

@@ -1,0 +1,171 @@
+"""SocialNavEnv: the batched TorchRL environment over :class:`SocialNavSimulator`.
+
+One ``EnvBase`` with ``batch_size=(B,)`` holds B sub-environments, stepped with
+arrays; partial resets follow the ``"_reset"`` mask. Observations are the policy
+inputs (``depth``, ``pointgoal``, ``prev_action``); everything else the reward
+terms, auxiliary targets and oracle baselines need sits under ``"privileged"``,
+and SPEC §8 metrics under ``"episode_metrics"`` (final where ``done``).
+
+>>> from falcon.envs.make_env import make_env          # doctest: +SKIP
+>>> env = make_env(EnvConfig(num_envs=4, resolution=64)) # doctest: +SKIP
+>>> env.rollout(10)["next", "depth"].shape               # doctest: +SKIP
+torch.Size([4, 10, 1, 64, 64])
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Bounded, Categorical, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+from falcon import keys
+from falcon.envs.metrics import METRICS
+from falcon.envs.robot import NUM_ACTIONS
+from falcon.envs.simulator import SocialNavSimulator
+
+
+def _leaf(key):
+    return key[-1] if isinstance(key, tuple) else key
+
+
+class SocialNavEnv(EnvBase):
+    """Batched SocialNav (SPEC §1): depth + point goal in, discrete actions out."""
+
+    def __init__(self, simulator: SocialNavSimulator, device: str | torch.device = "cpu"):
+        super().__init__(device=device, batch_size=torch.Size([simulator.num_envs]))
+        self.sim = simulator
+        self.pointnav_reward = simulator.cfg.env_reward == "pointnav"
+        self._make_specs()
+
+    # --- specs -----------------------------------------------------------------------
+    def _make_specs(self) -> None:
+        b, m, h, r = self.sim.num_envs, self.sim.max_humans, self.sim.horizon, self.sim.cfg.resolution
+        B = (b,)
+        f32, i64 = torch.float32, torch.int64
+
+        def flag(*shape):
+            return Categorical(2, shape=B + shape, dtype=torch.bool)
+
+        privileged = Composite(
+            human_pos=Unbounded(B + (m, 2), dtype=f32),
+            human_vel=Unbounded(B + (m, 2), dtype=f32),
+            human_future=Unbounded(B + (m, h, 2), dtype=f32),
+            human_mask=flag(m),
+            human_count=Bounded(0, m, B + (1,), dtype=i64),
+            human_dist=Unbounded(B + (m,), dtype=f32),
+            human_pos_world=Unbounded(B + (m, 2), dtype=f32),
+            human_vel_world=Unbounded(B + (m, 2), dtype=f32),
+            geodesic_to_goal=Unbounded(B + (1,), dtype=f32),
+            geodesic_delta=Unbounded(B + (1,), dtype=f32),
+            dist_to_goal=Unbounded(B + (1,), dtype=f32),
+            static_collision=flag(1),
+            human_collision=flag(1),
+            success=flag(1),
+            robot_pose=Unbounded(B + (3,), dtype=f32),
+            goal_world=Unbounded(B + (2,), dtype=f32),
+            scene_index=Unbounded(B + (1,), dtype=i64),
+            episode_index=Unbounded(B + (1,), dtype=i64),
+            shape=B,
+        )
+        metrics = Composite({name: Unbounded(B + (1,), dtype=f32) for name in METRICS}, shape=B)
+        metrics["episode_index"] = Unbounded(B + (1,), dtype=i64)
+        self.observation_spec = Composite(
+            {
+                keys.DEPTH: Bounded(0.0, 1.0, B + (1, r, r), dtype=f32),
+                keys.POINTGOAL: Unbounded(B + (3,), dtype=f32),
+                keys.PREV_ACTION: Categorical(NUM_ACTIONS + 1, shape=B, dtype=i64),
+                keys.PRIVILEGED: privileged,
+                keys.EPISODE_METRICS: metrics,
+            },
+            shape=B,
+        )
+        self.action_spec = Categorical(NUM_ACTIONS, shape=B, dtype=i64)
+        self.reward_spec = Unbounded(B + (1,), dtype=f32)
+        self.done_spec = Composite(done=flag(1), terminated=flag(1), truncated=flag(1), shape=B)
+
+    # --- TorchRL hooks ---------------------------------------------------------------
+    def _set_seed(self, seed: int | None) -> None:
+        self.sim.seed(0 if seed is None else int(seed))
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        mask = None
+        if tensordict is not None and "_reset" in tensordict.keys():
+            mask = tensordict.get("_reset").reshape(self.sim.num_envs).cpu().numpy()
+        self.sim.reset(mask)
+        return self._observation()
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        action = tensordict.get(keys.ACTION).reshape(self.sim.num_envs).cpu().numpy()
+        self.sim.step(action)
+        out = self._observation()
+        sim = self.sim
+        reward = np.zeros(sim.num_envs, np.float32)
+        if self.pointnav_reward:
+            cfg = sim.cfg  # SPEC §4 R_pointnav, for users who want it without the transform stack
+            reward = (-cfg.pointnav_progress * sim.geodesic_delta - cfg.pointnav_slack
+                      + cfg.pointnav_success * sim.success).astype(np.float32)
+        out.set(keys.REWARD, torch.from_numpy(reward).unsqueeze(-1))
+        out.set("terminated", torch.from_numpy(sim.terminated.copy()).unsqueeze(-1))
+        out.set("truncated", torch.from_numpy(sim.truncated.copy()).unsqueeze(-1))
+        out.set("done", torch.from_numpy(sim.done.copy()).unsqueeze(-1))
+        return out
+
+    def _observation(self) -> TensorDict:
+        sim = self.sim
+        col = lambda a, dtype=torch.float32: torch.as_tensor(np.asarray(a), dtype=dtype).unsqueeze(-1)  # noqa: E731
+        f = lambda a: torch.as_tensor(np.asarray(a), dtype=torch.float32)  # noqa: E731
+        mask = sim.crowd.mask
+        pos_w = np.where(mask[..., None], sim.crowd.positions, 0.0)
+        vel_w = np.where(mask[..., None], sim.crowd.velocities, 0.0)
+        c, s = np.cos(sim.pose[:, 2])[:, None], np.sin(sim.pose[:, 2])[:, None]
+        vel_r = np.stack([c * vel_w[..., 0] + s * vel_w[..., 1], -s * vel_w[..., 0] + c * vel_w[..., 1]], axis=-1)
+        pos_r = np.where(mask[..., None], sim.to_robot_frame(sim.crowd.positions), 0.0)
+        dist = sim.human_distances()
+        privileged = {
+            "human_pos": f(pos_r),
+            "human_vel": f(vel_r),
+            "human_future": f(sim.human_futures_robot_frame()),
+            "human_mask": torch.from_numpy(mask.copy()),
+            "human_count": col(mask.sum(-1), torch.int64),
+            "human_dist": f(dist),
+            "human_pos_world": f(pos_w),
+            "human_vel_world": f(vel_w),
+            "geodesic_to_goal": col(sim.geodesic),
+            "geodesic_delta": col(sim.geodesic_delta),
+            "dist_to_goal": col(np.linalg.norm(sim.goal - sim.pose[:, :2], axis=-1)),
+            "static_collision": col(sim.static_collision, torch.bool),
+            "human_collision": col(sim.human_collision, torch.bool),
+            "success": col(sim.success, torch.bool),
+            "robot_pose": f(sim.pose),
+            "goal_world": f(sim.goal),
+            "scene_index": col(sim.scene_index, torch.int64),
+            "episode_index": col(sim.episode_index, torch.int64),
+        }
+        metrics = {k: col(v, torch.int64 if k == "episode_index" else torch.float32)
+                   for k, v in sim.episode_metrics().items()}
+        return TensorDict(
+            {
+                keys.DEPTH: torch.from_numpy(sim.depth.copy()).unsqueeze(1),
+                keys.POINTGOAL: f(sim.pointgoal()),
+                keys.PREV_ACTION: torch.from_numpy(sim.prev_action.copy()),
+                keys.PRIVILEGED: privileged,
+                keys.EPISODE_METRICS: metrics,
+            },
+            batch_size=self.batch_size,
+            device=self.device,
+        )
+
+    # --- convenience -----------------------------------------------------------------
+    @property
+    def scenes(self) -> list:
+        return self.sim.world.scenes
+
+    @property
+    def navgrids(self) -> list:
+        return self.sim.world.navgrids
+
+    @property
+    def episodes(self) -> list:
+        return self.sim.world.episodes
