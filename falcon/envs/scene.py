@@ -193,7 +193,7 @@ def load_scene(path, up: str | None = None, scale: float | None = None) -> Scene
     except ValueError as err:
         raise FalconInputError(str(err), path=cfg_path if cfg else path) from err
     mesh.apply_transform(to_project)
-    log.info("loaded %s: %d triangles, up %s (%s)", path, len(mesh.faces), up_value, up_source)
+    log.debug("loaded %s: %d triangles, up %s (%s)", path, len(mesh.faces), up_value, up_source)
     meta = {"up": up_value, "up_source": up_source, "scale": np.broadcast_to(scale_value, (3,)).tolist()}
     meta.update(_procedural_meta(path))
     return Scene(mesh=mesh, name=path.stem, source=path, to_project=to_project, meta=meta)
