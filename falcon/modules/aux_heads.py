@@ -32,7 +32,7 @@ def build_aux_heads(
     max_humans: int = 6,
     horizon: int = 5,
     num_sectors: int = 8,
-    hidden_size: int = 128,
+    hidden_size: int | None = None,
     num_heads: int = 4,
 ) -> nn.ModuleDict:
     """The named heads as an ``nn.ModuleDict`` of ``TensorDictModule``s.
@@ -43,9 +43,11 @@ def build_aux_heads(
         max_humans: M, humans per environment (count classes are 0..M).
         horizon: H, future steps predicted by the trajectory head.
         num_sectors: S, compass sectors.
-        hidden_size: LSTM / MLP width inside each head.
+        hidden_size: LSTM / MLP width inside each head; default ``min(128, latent_size)``.
         num_heads: attention heads inside each head (must divide its LSTM output width).
     """
+    if hidden_size is None:
+        hidden_size = min(128, latent_size)
     unknown = [n for n in names if n not in AUX_HEAD_NAMES]
     if unknown:
         raise FalconInputError(f"unknown auxiliary head(s) {unknown}; accepted: {list(AUX_HEAD_NAMES)}", field="aux.heads")
