@@ -265,3 +265,12 @@ def test_bad_construction_arguments():
     with pytest.raises(FalconInputError, match="loss_aux_count"):
         SocialNavLoss(mods.trunk, mods.actor_head, mods.critic_head,
                       aux={"a": (mods.aux_heads["count"], CountLoss()), "b": (mods.aux_heads["count"], CountLoss())})
+
+
+def test_without_aux_heads_it_is_plain_ppo(setup):
+    mods, data = setup
+    loss = SocialNavLoss(mods.trunk, mods.actor_head, mods.critic_head)
+    out = loss(data.clone())
+    assert sorted(k for k in out.keys() if k.startswith("loss_")) == ["loss_critic", "loss_entropy", "loss_objective"]
+    assert not list(loss.aux_heads.parameters())
+    assert torch.allclose(out["loss_objective"], _loss(mods)(data.clone())["loss_objective"])
