@@ -1,0 +1,28 @@
+# falcon-train: one PPO training run (SPEC §7). A run must choose an experiment:
+#   falcon-train experiment=quickstart
+#   falcon-train experiment=pointnav_pretrain
+#   falcon-train -m experiment=ablation/pointnav,ablation/falcon seed=0,1,2 init_from=PATH
+# Types, defaults and validation: falcon/trainer/config.py (TrainConfig).
+defaults:
+  - falcon_train_schema  # the typed schema (falcon/trainer/config.py), registered by falcon-train
+  - _self_
+  - env: socialnav  # the SocialNav env (conf/env/)
+  - reward: socialnav  # SPEC §4 reward weights (conf/reward/)
+  - model: falcon_mini  # policy network size (conf/model/)
+  - aux: none  # auxiliary heads and losses (conf/aux/)
+  - trainer: ppo  # PPO settings (conf/trainer/)
+  - logger: csv  # where scalars go (conf/logger/)
+  - viz: none  # debug stream fed from each collected batch (conf/viz/)
+  - experiment: ???  # which run (conf/experiment/): a run must choose
+
+seed: 0  # seed of python / numpy / torch and of the env
+resume: false  # true: continue from the newest full checkpoint in this run's dir
+init_from: null  # policy checkpoint to start from, e.g. outputs/pointnav_pretrain/seed0/checkpoints/policy_final.pt
+reset_critic: true  # with init_from: keep a fresh critic head (the release resets it, SPEC §7)
+
+hydra:
+  run:
+    dir: outputs/${name}/seed${seed}  # one folder per (experiment, seed), so resume=true finds it again
+  sweep:
+    dir: multirun/${now:%Y-%m-%d_%H-%M-%S}  # the folder falcon-report ablation reads
+    subdir: ${name}/seed${seed}  # one run per (experiment, seed) inside the sweep

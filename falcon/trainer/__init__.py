@@ -1,0 +1,1 @@
+"""Orchestration of training: config schema, construction, the PPO loop, checkpoints, logging."""

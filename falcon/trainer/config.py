@@ -1,0 +1,211 @@
+"""The typed schema of a training run, registered in Hydra's ConfigStore.
+
+Types live here, values in ``conf/`` (one YAML per group option, every key
+commented there). :func:`validate_config` checks every choice and range before
+any work starts and raises one :class:`~falcon.errors.FalconInputError`
+naming the key and the accepted values.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from omegaconf import MISSING, DictConfig, OmegaConf
+
+from falcon.envs.config import EnvConfig
+from falcon.envs.transforms.stack import RewardConfig
+from falcon.errors import FalconInputError
+
+SCHEMA_NAME = "falcon_train_schema"
+LOGGER_BACKENDS = {"csv": None, "tensorboard": "tensorboard", "wandb": "wandb"}  # backend -> package it needs
+
+
+@dataclass
+class ModelConfig:
+    """Policy network (SPEC §5); sizes not named here come from the env's specs."""
+
+    variant: str = "falcon_mini"  # tiny | falcon_mini | falcon (falcon/modules/variants.py)
+    overrides: dict = field(default_factory=dict)  # PolicyVariant fields to change, e.g. {hidden_size: 256}
+
+
+@dataclass
+class AuxConfig:
+    """Auxiliary heads and losses (SPEC §6 SPM heads, §9 Proximity-Aware heads)."""
+
+    heads: list = field(default_factory=list)  # any of count | position | trajectory | risk | compass
+    beta_aux: float = 0.1  # β_aux in L_total = β_main·L_main + β_aux·L_aux
+    hidden_size: int = 128  # LSTM / MLP width inside each head
+    num_heads: int = 4  # attention heads inside each head (must divide hidden_size)
+    num_sectors: int = 8  # compass sectors of the Proximity-Aware social compass
+    loss_kwargs: dict = field(default_factory=dict)  # per-head loss options {head: {option: value}}
+
+
+@dataclass
+class ValidationConfig:
+    """Episodes scored on a held-out split at the end of training (SPEC §8 metrics)."""
+
+    episodes: int = 0  # episodes to score at the end of training (0 = skip validation)
+    split: str = "val"  # dataset split of the validation episodes
+    num_envs: int = 4  # sub-environments of the validation env
+    humans: bool | None = None  # None: as env.humans; false scores human-free episodes
+    deterministic: bool = False  # true: greedy (argmax) actions; false: sampled, as in training
+    random_baseline: bool = True  # also score a uniformly random policy on the same episodes
+    max_steps: int = 100_000  # safety cap on validation env steps (per sub-env), to end a stuck run
+
+
+@dataclass
+class TrainerConfig:
+    """PPO (SPEC §7; the authors' values are the defaults)."""
+
+    total_frames: int = 15_000_000  # env steps summed over sub-environments
+    rollout_length: int = 128  # T, steps per sub-env per update; frames_per_batch = num_envs * T
+    ppo_epochs: int = 2  # passes over each batch
+    num_minibatches: int = 2  # minibatches per epoch, split along the sub-env axis (whole sequences)
+    lr: float = 2.5e-4  # Adam learning rate
+    adam_eps: float = 1e-5  # Adam epsilon
+    max_grad_norm: float = 0.2  # gradient-norm clip
+    gamma: float = 0.99  # discount per step
+    gae_lambda: float = 0.95  # GAE λ
+    clip_epsilon: float = 0.2  # PPO ratio clip
+    critic_coeff: float = 0.5  # value-loss coefficient
+    entropy_coeff: float = 0.01  # entropy-bonus coefficient
+    beta_main: float = 1.0  # β_main, weight of the PPO loss in L_total
+    normalize_advantage: bool = False  # the release does not normalise advantages
+    checkpoint_every: int = 50  # updates between checkpoints; the envs are reset there (exact resume)
+    keep_full_checkpoints: int = 2  # full checkpoints kept (policy checkpoints are all kept)
+    device: str = "cpu"  # torch device of the networks and the update
+    num_threads: int | None = None  # torch intra-op threads (None: torch's default)
+    validation: ValidationConfig = field(default_factory=ValidationConfig)  # end-of-training scoring
+
+
+@dataclass
+class LoggerConfig:
+    """Where the scalars go; ``metrics.jsonl`` in the run dir is always written."""
+
+    backend: str = "csv"  # csv | tensorboard | wandb (offline; needs the wandb package)
+    log_every: int = 1  # updates between scalar logs
+    progress_bar: bool = True  # tqdm bar with frames, fps and ETA
+    project: str = "falcon"  # W&B project name (wandb backend only)
+
+
+@dataclass
+class VizConfig:
+    """Debug streams fed from each collected batch."""
+
+    name: str = "none"  # none (no stream); streams are registered in falcon/trainer/callbacks.py VIZ_FACTORIES
+    options: dict = field(default_factory=dict)  # options of the chosen stream
+
+
+@dataclass
+class TrainConfig:
+    """One training run: ``falcon-train experiment=NAME [key=value ...]``."""
+
+    name: str = MISSING  # experiment name (set by experiment/*.yaml); names the run dir
+    seed: int = 0  # seed of python / numpy / torch and of the env
+    resume: bool = False  # continue from the newest full checkpoint in this run's dir
+    init_from: str | None = None  # policy checkpoint to start from (e.g. the PointNav pretraining's policy_final.pt)
+    reset_critic: bool = True  # with init_from: keep a fresh critic head (the release resets it)
+    env: EnvConfig = field(default_factory=EnvConfig)
+    reward: RewardConfig = field(default_factory=RewardConfig)
+    model: ModelConfig = field(default_factory=ModelConfig)
+    aux: AuxConfig = field(default_factory=AuxConfig)
+    trainer: TrainerConfig = field(default_factory=TrainerConfig)
+    logger: LoggerConfig = field(default_factory=LoggerConfig)
+    viz: VizConfig = field(default_factory=VizConfig)
+
+
+def register_configs() -> None:
+    """Stores :class:`TrainConfig` as ``falcon_train_schema`` (the first entry of conf/config.yaml's defaults)."""
+    from hydra.core.config_store import ConfigStore
+
+    ConfigStore.instance().store(name=SCHEMA_NAME, node=TrainConfig)
+
+
+def to_train_config(cfg: DictConfig | TrainConfig | dict) -> TrainConfig:
+    """A :class:`TrainConfig` object from a composed Hydra config (or a dict of overrides)."""
+    if isinstance(cfg, TrainConfig):
+        return cfg
+    base = OmegaConf.structured(TrainConfig)
+    try:
+        merged = OmegaConf.merge(base, cfg)
+        return OmegaConf.to_object(merged)
+    except Exception as err:  # OmegaConf's validation errors name the key; keep them to one line
+        raise FalconInputError(str(err).strip().splitlines()[0], path="training config") from None
+
+
+def _bad(key: str, value: Any, accepted: str) -> FalconInputError:
+    return FalconInputError(f"invalid value {value!r}; accepted: {accepted}", path="training config", field=key)
+
+
+def _positive_int(key: str, value: Any) -> None:
+    if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+        raise _bad(key, value, "an integer >= 1")
+
+
+def _number(key: str, value: Any, low: float, high: float, low_open: bool = False) -> None:
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+    ok = ok and (value > low if low_open else value >= low) and value <= high
+    if not ok:
+        raise _bad(key, value, f"a number in {'(' if low_open else '['}{low}, {high}]")
+
+
+def validate_config(cfg: TrainConfig) -> TrainConfig:
+    """Checks every choice and range of ``cfg``; raises one :class:`FalconInputError` on the first bad key."""
+    from falcon.envs.transforms.stack import build_reward_transforms
+    from falcon.modules.aux_heads import AUX_HEAD_NAMES
+    from falcon.modules.variants import get_variant
+
+    if not isinstance(cfg.name, str) or not cfg.name:
+        raise _bad("name", cfg.name, "a non-empty experiment name (choose experiment=...)")
+    cfg.env.validate()
+    build_reward_transforms(cfg.reward)  # checks every weight
+    get_variant(cfg.model.variant, **dict(cfg.model.overrides))
+    heads = list(cfg.aux.heads)
+    unknown = [h for h in heads if h not in AUX_HEAD_NAMES]
+    if unknown or len(set(heads)) != len(heads):
+        raise _bad("aux.heads", heads, f"distinct names from {list(AUX_HEAD_NAMES)}")
+    _number("aux.beta_aux", cfg.aux.beta_aux, 0.0, float("inf"))
+    unknown = sorted(set(cfg.aux.loss_kwargs) - set(heads))
+    if unknown:
+        raise _bad("aux.loss_kwargs", unknown, f"options of the chosen heads {heads}")
+    t = cfg.trainer
+    for key in ("total_frames", "rollout_length", "ppo_epochs", "num_minibatches", "checkpoint_every",
+                "keep_full_checkpoints"):
+        _positive_int(f"trainer.{key}", getattr(t, key))
+    if t.num_minibatches > cfg.env.num_envs:
+        raise _bad("trainer.num_minibatches", t.num_minibatches,
+                   f"at most env.num_envs ({cfg.env.num_envs}): minibatches split whole sequences along the sub-envs")
+    _number("trainer.lr", t.lr, 0.0, 1.0, low_open=True)
+    _number("trainer.adam_eps", t.adam_eps, 0.0, 1.0, low_open=True)
+    _number("trainer.max_grad_norm", t.max_grad_norm, 0.0, float("inf"), low_open=True)
+    _number("trainer.gamma", t.gamma, 0.0, 1.0)
+    _number("trainer.gae_lambda", t.gae_lambda, 0.0, 1.0)
+    _number("trainer.clip_epsilon", t.clip_epsilon, 0.0, 1.0, low_open=True)
+    for key in ("critic_coeff", "entropy_coeff", "beta_main"):
+        _number(f"trainer.{key}", getattr(t, key), 0.0, float("inf"))
+    if t.num_threads is not None:
+        _positive_int("trainer.num_threads", t.num_threads)
+    if not (t.device == "cpu" or t.device.startswith("cuda")):
+        raise _bad("trainer.device", t.device, "cpu | cuda | cuda:N")
+    v = t.validation
+    if not isinstance(v.episodes, int) or v.episodes < 0:
+        raise _bad("trainer.validation.episodes", v.episodes, "an integer >= 0 (0 = skip)")
+    _positive_int("trainer.validation.num_envs", v.num_envs)
+    _positive_int("trainer.validation.max_steps", v.max_steps)
+    if cfg.logger.backend not in LOGGER_BACKENDS:
+        raise _bad("logger.backend", cfg.logger.backend, " | ".join(LOGGER_BACKENDS))
+    package = LOGGER_BACKENDS[cfg.logger.backend]
+    if package and importlib.util.find_spec(package) is None:
+        raise _bad("logger.backend", cfg.logger.backend, f"a backend whose package is installed ('{package}' is not: "
+                   f"pip install {package}, or use logger=csv)")
+    _positive_int("logger.log_every", cfg.logger.log_every)
+    from falcon.trainer.callbacks import VIZ_FACTORIES
+
+    if cfg.viz.name not in VIZ_FACTORIES:
+        raise _bad("viz.name", cfg.viz.name, " | ".join(VIZ_FACTORIES))
+    if cfg.init_from is not None and not Path(cfg.init_from).is_file():
+        raise _bad("init_from", cfg.init_from, "the path of an existing policy checkpoint (policy_*.pt), or null")
+    return cfg

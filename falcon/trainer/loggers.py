@@ -1,0 +1,161 @@
+"""Run logging: a torchrl logger (CSV / TensorBoard / offline W&B) plus ``metrics.jsonl``.
+
+``metrics.jsonl`` in the run dir is the canonical record (one JSON object per
+logged update: ``update``, ``frames`` and every scalar), read by
+``falcon-report``. On resume, rows after the checkpoint's update are dropped
+(the file is rewritten atomically) so a resumed run's record has no
+duplicates; the CSV backend's per-scalar files get the same treatment.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import os
+import tempfile
+from pathlib import Path
+
+from falcon.errors import FalconInputError
+
+log = logging.getLogger(__name__)
+
+METRICS_FILE = "metrics.jsonl"
+SUMMARY_FILE = "summary.json"
+
+
+def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
+    """Writes ``text`` to a temporary file beside ``path`` and moves it into place."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def read_metrics(path: str | os.PathLike) -> list[dict]:
+    """The rows of a ``metrics.jsonl`` file (a torn last line, from a killed process, is ignored)."""
+    rows = []
+    with open(path) as f:
+        for line in f:
+            line = line.strip()
+            if not line:
+                continue
+            try:
+                rows.append(json.loads(line))
+            except json.JSONDecodeError:
+                break
+    return rows
+
+
+def _truncate_metrics(path: Path, last_update: int) -> None:
+    rows = [r for r in read_metrics(path) if r.get("update", 0) <= last_update]
+    atomic_write_text(path, "".join(json.dumps(r) + "\n" for r in rows))
+
+
+def _truncate_csv_scalars(folder: Path, last_step: int) -> None:
+    """Drops rows with step > ``last_step`` from torchrl CSVLogger scalar files."""
+    for path in folder.rglob("*.csv"):
+        kept = []
+        for line in path.read_text().splitlines():
+            step = line.split(",", 1)[0]
+            try:
+                if int(float(step)) <= last_step:
+                    kept.append(line + "\n")
+            except ValueError:
+                break
+        atomic_write_text(path, "".join(kept))
+
+
+def _make_torchrl_logger(backend: str, run_dir: Path, exp_name: str, project: str):
+    from torchrl.record.loggers import CSVLogger
+
+    if backend == "csv":
+        return CSVLogger(exp_name=exp_name, log_dir=str(run_dir / "logs"))
+    if backend == "tensorboard":
+        from torchrl.record.loggers import TensorboardLogger
+
+        return TensorboardLogger(exp_name=exp_name, log_dir=str(run_dir / "logs"))
+    if backend == "wandb":
+        from torchrl.record.loggers import WandbLogger
+
+        return WandbLogger(exp_name=exp_name, save_dir=str(run_dir / "logs"), offline=True, project=project)
+    raise FalconInputError(f"unknown backend {backend!r}; accepted: csv | tensorboard | wandb", field="logger.backend")
+
+
+class RunLogger:
+    """Writes scalars to ``metrics.jsonl`` and the chosen torchrl logger.
+
+    Args:
+        run_dir: the run's folder.
+        backend: ``csv`` | ``tensorboard`` | ``wandb``.
+        exp_name: experiment name (a sub-folder of ``run_dir/logs``).
+        hparams: the resolved config, logged once.
+        resume_update: when resuming, the checkpoint's update and frame count
+            ``(update, frames)``; later rows are dropped first.
+        project: W&B project.
+    """
+
+    def __init__(self, run_dir: str | os.PathLike, backend: str = "csv", exp_name: str = "run",
+                 hparams: dict | None = None, resume_update: tuple[int, int] | None = None, project: str = "falcon"):
+        self.run_dir = Path(run_dir)
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        self.metrics_path = self.run_dir / METRICS_FILE
+        if resume_update is not None:
+            update, frames = resume_update
+            if self.metrics_path.exists():
+                _truncate_metrics(self.metrics_path, update)
+            if backend == "csv" and (self.run_dir / "logs").is_dir():
+                _truncate_csv_scalars(self.run_dir / "logs", frames)
+        elif self.metrics_path.exists():
+            self.metrics_path.unlink()
+        self.backend = backend
+        self.logger = _make_torchrl_logger(backend, self.run_dir, exp_name, project)
+        if hparams and resume_update is None:
+            flat = _flatten(hparams)
+            self.logger.log_hparams({k: str(v) for k, v in flat.items()})
+        self._file = open(self.metrics_path, "a")
+
+    def log(self, scalars: dict[str, float], *, update: int, frames: int) -> None:
+        """One row: ``scalars`` at ``update`` (x axis of the torchrl logger: ``frames``)."""
+        row = {"update": int(update), "frames": int(frames)}
+        for name, value in scalars.items():
+            value = float(value)
+            row[name] = value if math.isfinite(value) else None
+            if math.isfinite(value):
+                self.logger.log_scalar(name, value, step=int(frames))
+        self._file.write(json.dumps(row) + "\n")
+        self._file.flush()
+
+    def write_summary(self, summary: dict) -> Path:
+        """``summary.json`` (final metrics, validation), atomically."""
+        return atomic_write_text(self.run_dir / SUMMARY_FILE, json.dumps(summary, indent=2, sort_keys=True) + "\n")
+
+    def close(self) -> None:
+        if not self._file.closed:
+            self._file.close()
+        experiment = getattr(self.logger, "experiment", None)
+        for f in getattr(experiment, "files", {}).values():
+            f.close()
+        if self.backend == "tensorboard":
+            self.logger.experiment.close()
+        elif self.backend == "wandb":
+            self.logger.experiment.finish()
+
+
+def _flatten(d: dict, prefix: str = "") -> dict:
+    out = {}
+    for k, v in d.items():
+        name = f"{prefix}{k}"
+        if isinstance(v, dict):
+            out.update(_flatten(v, f"{name}."))
+        else:
+            out[name] = v
+    return out

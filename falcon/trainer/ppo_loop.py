@@ -1,0 +1,289 @@
+"""The PPO training loop (SPEC §7): collect, GAE, epochs over sequence minibatches, log, checkpoint.
+
+One update:
+
+1. the torchrl ``Collector`` steps the batched env for ``rollout_length``
+   steps with trunk + critic + sampling actor, giving a ``(B, T)`` batch with
+   ``V(s_t)`` already computed (one trunk pass per frame);
+2. per-batch callbacks run (debug streams, see ``callbacks.py``);
+3. GAE (γ, λ) with recurrent bootstrapping (``advantage.py``);
+4. ``ppo_epochs`` passes over ``num_minibatches`` minibatches of whole
+   sequences (the batch split along B), each a forward of the loss, one
+   backward of the sum of its ``loss_*`` terms, grad-norm clip, Adam step;
+5. scalars logged, progress bar advanced, checkpoints every ``checkpoint_every`` updates.
+
+Exact resume: the run is cut into segments of ``checkpoint_every`` updates.
+Each segment starts with a fresh collector on the env re-seeded from
+``(seed, update)`` and fully reset, right after the checkpoint of that update
+was written. A resumed run restores the checkpoint (weights, optimizer, RNG
+states, counters) and starts the same segment the same way, so everything it
+computes afterwards equals the uninterrupted run. The price: episodes running
+at a checkpoint boundary are cut (their last step still bootstraps from the
+critic, so advantages stay unbiased).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections import defaultdict
+from collections.abc import Sequence
+from pathlib import Path
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.collectors import Collector
+from tqdm.auto import tqdm
+
+from falcon import keys
+from falcon.errors import FalconInputError
+from falcon.trainer.advantage import ADVANTAGE, VALUE_TARGET, compute_gae
+from falcon.trainer.build import EnvFactory, build_training, config_summary
+from falcon.trainer.callbacks import BatchCallback, close_callbacks, make_viz_callback
+from falcon.trainer.checkpoint import (
+    CheckpointDir,
+    init_policy_from,
+    load_full_checkpoint,
+    restore_full_checkpoint,
+    save_full_checkpoint,
+    save_policy_checkpoint,
+)
+from falcon.trainer.config import TrainConfig, validate_config
+from falcon.trainer.episode_stats import batch_statistics
+from falcon.trainer.loggers import RunLogger
+from falcon.trainer.seeding import seed_everything, segment_seed
+
+log = logging.getLogger(__name__)
+
+
+def sequence_minibatches(batch: TensorDictBase, num_minibatches: int) -> list[TensorDictBase]:
+    """Splits a ``(B, T)`` batch into ``num_minibatches`` groups of whole sequences (random rows, torch RNG)."""
+    order = torch.randperm(batch.shape[0])
+    return [batch[idx] for idx in order.tensor_split(num_minibatches)]
+
+
+def value_statistics(batch: TensorDictBase) -> dict[str, float]:
+    """Critic diagnostics of a batch after GAE (before the update): explained variance, means."""
+    value = batch.get(keys.STATE_VALUE).double()
+    target = batch.get(VALUE_TARGET).double()
+    advantage = batch.get(ADVANTAGE).double()
+    var = float(target.var())
+    return {
+        "value/explained_variance": 1.0 - float((target - value).var()) / var if var > 0 else float("nan"),
+        "value/mean": float(value.mean()), "value/target_mean": float(target.mean()),
+        "advantage/mean": float(advantage.mean()), "advantage/std": float(advantage.std()),
+    }
+
+
+class _Stopwatch:
+    """Accumulates the wall time spent inside a module's forward (forward hooks)."""
+
+    def __init__(self, module: torch.nn.Module):
+        self.seconds = 0.0
+        self._t0 = 0.0
+        module.register_forward_pre_hook(self._start)
+        module.register_forward_hook(self._stop)
+
+    def _start(self, *_):
+        self._t0 = time.perf_counter()
+
+    def _stop(self, *_):
+        self.seconds += time.perf_counter() - self._t0
+
+    def take(self) -> float:
+        seconds, self.seconds = self.seconds, 0.0
+        return seconds
+
+
+class PPOTrainer:
+    """A training run: builds everything from ``cfg``, trains, checkpoints, logs.
+
+    Args:
+        cfg: the run's config (validated here, before any work).
+        run_dir: the run's folder (Hydra's run dir): ``metrics.jsonl``,
+            ``summary.json``, ``logs/`` and ``checkpoints/``.
+        env_factory: ``(env_cfg, reward_cfg, seed) -> env``; default the real SocialNav env.
+        callbacks: extra per-batch callbacks (see ``callbacks.py``), called after the ``viz`` stream's.
+    """
+
+    def __init__(self, cfg: TrainConfig, run_dir: str | Path, *, env_factory: EnvFactory | None = None,
+                 callbacks: Sequence[BatchCallback] = ()):
+        self.cfg = validate_config(cfg)
+        self.run_dir = Path(run_dir)
+        self.env_factory = env_factory
+        t = cfg.trainer
+        if t.num_threads is not None:
+            torch.set_num_threads(t.num_threads)
+        self.checkpoints = CheckpointDir(self.run_dir / "checkpoints", keep_full=t.keep_full_checkpoints)
+        resume_from = self._resume_path()
+        seed_everything(cfg.seed)
+        self.parts = build_training(cfg, env_factory)
+        self.net, self.env, self.loss = self.parts.net, self.parts.env, self.parts.loss
+        self.optimizer = self.parts.optimizer
+        self.aux_heads = self.parts.aux_heads
+        self.num_envs = int(self.env.batch_size[0])
+        self.frames_per_batch = self.num_envs * t.rollout_length
+        self.update = self.frames = self.episodes = 0
+        self.started_from = "scratch"
+        if resume_from is not None:
+            counters = restore_full_checkpoint(load_full_checkpoint(resume_from), net=self.net,
+                                               aux_heads=self.aux_heads, optimizer=self.optimizer)
+            self.update, self.frames, self.episodes = counters["update"], counters["frames"], counters["episodes"]
+            self.started_from = f"resume:{resume_from}"
+            log.info("resumed from %s at update %d (%d frames)", resume_from, self.update, self.frames)
+        elif cfg.init_from is not None:
+            init_policy_from(self.net, cfg.init_from, reset_critic=cfg.reset_critic)
+            self.started_from = f"init_from:{cfg.init_from}"
+        else:
+            log.info("no init_from checkpoint: the policy starts from scratch (random initialisation)")
+        self.callbacks: list[BatchCallback] = []
+        viz = make_viz_callback(cfg.viz.name, cfg.viz.options, self.run_dir)
+        if viz is not None:
+            self.callbacks.append(viz)
+        self.callbacks.extend(callbacks)
+        self.logger = RunLogger(self.run_dir, cfg.logger.backend, exp_name=cfg.name, hparams=config_summary(cfg),
+                                resume_update=(self.update, self.frames) if resume_from is not None else None,
+                                project=cfg.logger.project)
+        self.policy_clock = _Stopwatch(self.parts.collect_policy)
+        self._collector: Collector | None = None
+        self._iterator = None
+        self._segment_update: int | None = None
+
+    # --- setup helpers ----------------------------------------------------------------
+    def _resume_path(self) -> Path | None:
+        latest = self.checkpoints.latest_full()
+        if self.cfg.resume:
+            if latest is None:
+                log.warning("resume=true but %s holds no full checkpoint: starting a new run", self.checkpoints.root)
+            return latest
+        if latest is not None:
+            raise FalconInputError(
+                f"the run dir already holds checkpoints ({latest.name}); pass resume=true to continue it, "
+                "or choose another hydra.run.dir / seed", path=self.run_dir, field="resume")
+        return None
+
+    def _counters(self) -> dict:
+        return {"update": self.update, "frames": self.frames, "episodes": self.episodes,
+                "segment_seed": segment_seed(self.cfg.seed, self.update)}
+
+    def _start_segment(self) -> None:
+        """A fresh collector on the re-seeded, fully reset env (see the module docstring)."""
+        self._close_collector()
+        self.env.set_seed(segment_seed(self.cfg.seed, self.update))
+        device = torch.device(self.cfg.trainer.device)
+        self._collector = Collector(self.env, self.parts.collect_policy, frames_per_batch=self.frames_per_batch,
+                                    total_frames=-1, auto_register_policy_transforms=True, policy_device=device,
+                                    storing_device=device)
+        self._iterator = iter(self._collector)
+        self._segment_update = self.update
+        self.policy_clock.take()  # the collector's construction ran the policy once: not a collection step
+
+    def _close_collector(self) -> None:
+        if self._collector is not None:
+            self._collector.shutdown(close_env=False)
+            self._collector = self._iterator = None
+
+    # --- the loop -------------------------------------------------------------------------
+    def ppo_update(self, batch: TensorDictBase) -> dict[str, float]:
+        """Epochs over sequence minibatches; returns the means of every scalar the loss reports."""
+        t = self.cfg.trainer
+        params = self.parts.parameters()
+        sums: dict[str, float] = defaultdict(float)
+        steps = 0
+        for _ in range(t.ppo_epochs):
+            for minibatch in sequence_minibatches(batch, t.num_minibatches):
+                out = self.loss(minibatch)
+                total = sum(value for name, value in out.items() if name.startswith("loss_"))
+                self.optimizer.zero_grad(set_to_none=True)
+                total.backward()
+                grad_norm = torch.nn.utils.clip_grad_norm_(params, t.max_grad_norm)
+                self.optimizer.step()
+                for name, value in out.items():
+                    if value.numel() == 1:
+                        sums[name] += float(value.detach())
+                sums["loss_total"] += float(total.detach())
+                sums["grad_norm"] += float(grad_norm)
+                steps += 1
+        return {f"train/{name}": value / steps for name, value in sums.items()}
+
+    def train_step(self) -> dict[str, float]:
+        """One update (collect, callbacks, GAE, PPO epochs); returns its scalars."""
+        if self._collector is None or (self.update % self.cfg.trainer.checkpoint_every == 0
+                                       and self._segment_update != self.update):
+            self._start_segment()
+        t0 = time.perf_counter()
+        batch = next(self._iterator)
+        t_collect = time.perf_counter() - t0
+        t_policy = self.policy_clock.take()
+        info = {"update": self.update, "frames": self.frames + batch.numel(), "run_dir": self.run_dir, "trainer": self}
+        for callback in self.callbacks:
+            callback(batch, info)
+        t1 = time.perf_counter()
+        compute_gae(batch, self.net.value, self.cfg.trainer.gamma, self.cfg.trainer.gae_lambda)
+        t_gae = time.perf_counter() - t1
+        t2 = time.perf_counter()
+        scalars = value_statistics(batch)
+        scalars.update(self.ppo_update(batch))
+        t_update = time.perf_counter() - t2
+        scalars.update(batch_statistics(batch))
+        self.update += 1
+        self.frames += batch.numel()
+        self.episodes += int(scalars["episode/count"])
+        total = time.perf_counter() - t0
+        scalars.update({
+            "time/env_s": t_collect - t_policy, "time/policy_forward_s": t_policy, "time/gae_s": t_gae,
+            "time/update_s": t_update, "fps/total": batch.numel() / total, "fps/collect": batch.numel() / t_collect,
+            "episode/total": float(self.episodes),
+        })
+        return scalars
+
+    def save_checkpoint(self, final: bool = False) -> None:
+        """Policy-only and full checkpoints of the current update (atomic)."""
+        meta = {"name": self.cfg.name, "seed": self.cfg.seed, **self._counters()}
+        save_policy_checkpoint(self.checkpoints.policy_path("final" if final else self.update), self.net, meta)
+        if final:
+            save_policy_checkpoint(self.checkpoints.policy_path(self.update), self.net, meta)
+        save_full_checkpoint(self.checkpoints.full_path(self.update), net=self.net, aux_heads=self.aux_heads,
+                             optimizer=self.optimizer, counters=self._counters(), config=config_summary(self.cfg),
+                             meta=meta)
+        self.checkpoints.prune()
+
+    def train(self) -> dict:
+        """Trains until ``trainer.total_frames``; returns the summary (also written to ``summary.json``)."""
+        from falcon.trainer.validation import final_summary
+
+        cfg = self.cfg
+        total = cfg.trainer.total_frames
+        history: list[dict] = []
+        t_start = time.perf_counter()
+        frames_start = self.frames
+        bar = tqdm(total=total, initial=min(self.frames, total), unit="frame", unit_scale=True, dynamic_ncols=True,
+                   disable=not cfg.logger.progress_bar, desc=cfg.name)
+        try:
+            while self.frames < total:
+                scalars = self.train_step()
+                history.append({k: v for k, v in scalars.items() if k.startswith("episode/")})
+                if self.update % cfg.logger.log_every == 0:
+                    self.logger.log(scalars, update=self.update, frames=self.frames)
+                bar.update(min(self.frames, total) - bar.n)
+                bar.set_postfix(fps=f"{scalars['fps/total']:.0f}", upd=self.update,
+                                succ=f"{scalars.get('episode/success', float('nan')):.2f}")
+                if self.update % cfg.trainer.checkpoint_every == 0:
+                    self.save_checkpoint()
+        finally:
+            bar.close()
+            self._close_collector()
+            close_callbacks(self.callbacks)
+        self.save_checkpoint(final=True)
+        wall = time.perf_counter() - t_start
+        summary = final_summary(self, history, wall_seconds=wall, frames_this_run=self.frames - frames_start)
+        self.logger.write_summary(summary)
+        self.logger.close()
+        return summary
+
+
+def train(cfg: TrainConfig, run_dir: str | Path, *, env_factory: EnvFactory | None = None,
+          callbacks: Sequence[BatchCallback] = ()) -> dict:
+    """Builds a :class:`PPOTrainer` and runs it; returns the summary."""
+    return PPOTrainer(cfg, run_dir, env_factory=env_factory, callbacks=callbacks).train()
+

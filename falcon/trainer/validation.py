@@ -1,0 +1,132 @@
+"""End-of-training scoring on held-out episodes, and the run summary.
+
+:func:`score_policy` runs a policy on a batched env until a given number of
+episodes has finished and averages their SPEC §8 metrics (read from
+``keys.EPISODE_METRICS`` at ``done``). The trainer scores its policy and, for
+comparison, a uniformly random policy on the same validation episodes (the
+quickstart's "it learned" check), then writes ``summary.json``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+
+import numpy as np
+import torch
+from tensordict import TensorDictBase
+from torchrl.envs import EnvBase
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+from tqdm.auto import tqdm
+
+from falcon import keys
+
+log = logging.getLogger(__name__)
+
+#: metrics of the summary tables (SPEC §8), in the paper's column order
+TABLE_METRICS = ("success", "spl", "stl", "psc", "h_coll")
+
+
+class RandomPolicy:
+    """Uniformly random actions from the env's action spec (torch's global RNG)."""
+
+    def __init__(self, action_spec):
+        self.action_spec = action_spec
+
+    def __call__(self, td: TensorDictBase) -> TensorDictBase:
+        return td.set(keys.ACTION, self.action_spec.rand())
+
+
+@torch.no_grad()
+def score_policy(env: EnvBase, policy, episodes: int, *, deterministic: bool = False, max_steps: int = 100_000,
+                 progress: bool = False, desc: str = "validation") -> dict[str, float]:
+    """Means of the episode metrics over the first ``episodes`` episodes that finish.
+
+    Episodes are counted as they end on any sub-env; with the env's
+    ``episode_order=sequential`` every episode is served once, in order.
+    Returns the means of each metric plus ``episodes`` (how many were scored)
+    and ``steps`` (env steps taken per sub-env).
+    """
+    rows: dict[str, list[np.ndarray]] = {}
+    finished = 0
+    td = env.reset()
+    bar = tqdm(total=episodes, unit="episode", disable=not progress, desc=desc)
+    exploration = ExplorationType.DETERMINISTIC if deterministic else ExplorationType.RANDOM
+    step = 0
+    with set_exploration_type(exploration):
+        for step in range(1, max_steps + 1):
+            td = policy(td)
+            td_step, td = env.step_and_maybe_reset(td)
+            done = td_step.get(("next", "done")).reshape(-1)
+            if done.any():
+                metrics = td_step.get(("next", keys.EPISODE_METRICS))[done]
+                for name in metrics.keys():
+                    rows.setdefault(name, []).append(metrics.get(name).reshape(-1).double().cpu().numpy())
+                finished += int(done.sum())
+                bar.update(min(finished, episodes) - bar.n)
+            if finished >= episodes:
+                break
+    bar.close()
+    if finished < episodes:
+        log.warning("%s: only %d of %d episodes finished within %d steps", desc, finished, episodes, max_steps)
+    out = {name: float(np.concatenate(values)[:episodes].mean()) for name, values in rows.items() if name != "episode_index"}
+    out["episodes"] = float(min(finished, episodes))
+    out["steps"] = float(step)
+    return out
+
+
+def validate(trainer) -> dict[str, dict[str, float]]:
+    """Scores the trained policy (and a random one) on ``trainer.validation`` episodes; {} when disabled."""
+    from falcon.trainer.build import build_env, with_policy_transforms
+
+    cfg = trainer.cfg
+    v = cfg.trainer.validation
+    if v.episodes == 0:
+        return {}
+    env_cfg = dataclasses.replace(cfg.env, split=v.split, num_envs=v.num_envs, episode_order="sequential",
+                                  humans=cfg.env.humans if v.humans is None else v.humans)
+    results = {}
+    policies = {"policy": trainer.net.policy}
+    if v.random_baseline:
+        policies["random"] = None
+    for name, policy in policies.items():
+        env = with_policy_transforms(build_env(env_cfg, cfg.reward, cfg.seed, trainer.env_factory), trainer.net)
+        if policy is None:
+            policy = RandomPolicy(env.action_spec)
+        was_training = trainer.net.network.training
+        trainer.net.network.eval()
+        try:
+            results[name] = score_policy(env, policy, v.episodes, deterministic=v.deterministic, max_steps=v.max_steps,
+                                         progress=cfg.logger.progress_bar, desc=f"val {name}")
+        finally:
+            trainer.net.network.train(was_training)
+            env.close()
+        log.info("validation (%s, %s split, humans=%s): %s", name, v.split, env_cfg.humans,
+                 ", ".join(f"{k}={results[name].get(k, float('nan')):.3f}" for k in TABLE_METRICS))
+    return results
+
+
+def final_summary(trainer, history: list[dict], *, wall_seconds: float, frames_this_run: int) -> dict:
+    """The run's summary: counters, throughput, last training episodes' metrics, validation."""
+    cfg = trainer.cfg
+    tail = history[-max(1, len(history) // 10):] if history else []
+    train_metrics = {}
+    for name in TABLE_METRICS + ("return",):
+        values = [row[f"episode/{name}"] for row in tail if f"episode/{name}" in row]
+        if values:
+            train_metrics[name] = float(np.mean(values))
+    summary = {
+        "name": cfg.name,
+        "seed": cfg.seed,
+        "updates": trainer.update,
+        "frames": trainer.frames,
+        "episodes": trainer.episodes,
+        "started_from": trainer.started_from,
+        "wall_seconds": wall_seconds,
+        "fps": frames_this_run / wall_seconds if wall_seconds > 0 else 0.0,
+        "train_last10pct": train_metrics,
+        "validation": validate(trainer),
+        "validation_split": cfg.trainer.validation.split,
+        "policy_checkpoint": str(trainer.checkpoints.policy_path("final")),
+    }
+    return summary
