@@ -1,0 +1,1 @@
+"""Tables and figures from training and evaluation runs (the ``falcon-report`` subcommands)."""
