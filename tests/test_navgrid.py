@@ -204,3 +204,20 @@ def test_build_navgrid_on_simple_room(shared_scenes):
     assert grid.free_area_m2 == pytest.approx(10.53 * 10.85 - 4.0 - 1.96, rel=0.03)
     assert grid.num_islands == 1
     assert not grid.is_navigable([0.25, 0.25])  # under the table top at 1.1 m
+
+
+def test_paths_never_cut_blocked_corners():
+    # Sharp corners (robot radius 0) and diagonal-only gaps: the worst case for 8-connected paths.
+    rng = np.random.default_rng(7)
+    free = room(6.0, 6.0)
+    for _ in range(60):
+        x, y = rng.integers(0, 115, size=2)
+        free[y:y + rng.integers(2, 8), x:x + rng.integers(2, 8)] = False
+    free[60:62, 60:62] = [[True, False], [False, True]]  # a vertex-only touch
+    grid = NavGrid.from_free_mask(free, origin=(0, 0), cell=CELL, robot_radius=0.0)
+    island = grid.largest_island()
+    pts = grid.sample_navigable(rng, 40, island=island)
+    for start, goal in zip(pts[::2], pts[1::2]):
+        path = grid.shortest_path(start, goal)
+        assert all(grid.segment_is_navigable(a, b) for a, b in zip(path[:-1], path[1:]))
+        assert_path_navigable(grid, path)

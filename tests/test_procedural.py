@@ -91,3 +91,18 @@ def test_bad_family_or_seed():
         generate_scene("castle", 0)
     with pytest.raises(FalconInputError, match="seed"):
         generate_scene("home", -1)
+
+
+def test_furniture_that_walls_off_a_pocket_is_removed():
+    from falcon.envs.layout import bsp_plan
+    from falcon.envs.procedural import Layout, _assemble, _ensure_connected
+
+    plan = bsp_plan(np.random.default_rng(0), 8.0, 6.0, 1, min_side=2.6, door_width=1.0, thickness=0.12)
+    ring = [((2.0, 2.0, 4.0, 2.3), 0.8), ((2.0, 3.7, 4.0, 4.0), 0.8), ((2.0, 2.3, 2.3, 3.7), 0.8), ((3.7, 2.3, 4.0, 3.7), 0.8)]
+    sofa = ((6.0, 0.06, 7.5, 0.9), 0.8)
+    layout = Layout(plan, [], ring + [sofa], 2.7)
+    before = build_navgrid(_assemble("ring", layout, {}).mesh)
+    assert before.num_islands == 2  # the ring's inside is cut off
+    fixed = _ensure_connected(_assemble("ring", layout, {}), layout, {})
+    assert build_navgrid(fixed.mesh).num_islands == 1
+    assert fixed.meta["furniture"] == 1  # only the ring went; the sofa stays

@@ -172,8 +172,8 @@ class NavGrid:
     def shortest_path(self, start_xy, goal_xy) -> np.ndarray:
         """``(K, 2)`` world waypoints ``start ... goal`` of a shortest navigable path.
 
-        An 8-connected least-cost cell path (``skimage.graph.MCP_Geometric``) is
-        string-pulled: a waypoint is dropped whenever the straight segment that
+        An 8-connected least-cost cell path (``skimage.graph.MCP_Geometric``,
+        diagonal steps past a blocked corner go round it) is string-pulled: a waypoint is dropped whenever the straight segment that
         replaces it crosses only navigable cells. Every waypoint and every
         segment between consecutive waypoints lies on navigable cells. Returns an
         empty ``(0, 2)`` array when start and goal are not both navigable on the
@@ -189,12 +189,41 @@ class NavGrid:
         if s_cell == g_cell:
             return np.stack([start_xy, goal_xy])
         costs = np.where(self.islands == isl[0], 1.0, np.inf)
-        mcp = MCP_Geometric(costs, fully_connected=True)
-        mcp.find_costs([s_cell], [g_cell])
-        cells = np.asarray(mcp.traceback(g_cell), dtype=np.float64)
-        points = self.cell_to_world(cells)
+        cells = self._round_corners(self._cell_path(costs, s_cell, g_cell, True), costs)
+        if cells is None:  # a diagonal squeezed between two blocked cells: stay 4-connected
+            cells = self._cell_path(costs, s_cell, g_cell, False)
+        points = self.cell_to_world(cells.astype(np.float64))
         points[0], points[-1] = start_xy, goal_xy
         return self._string_pull(points)
+
+    @staticmethod
+    def _cell_path(costs: np.ndarray, s_cell, g_cell, diagonal: bool) -> np.ndarray:
+        mcp = MCP_Geometric(costs, fully_connected=diagonal)
+        mcp.find_costs([s_cell], [g_cell])
+        return np.asarray(mcp.traceback(g_cell))
+
+    @staticmethod
+    def _round_corners(cells: np.ndarray, costs: np.ndarray) -> np.ndarray | None:
+        """Insert the free orthogonal cell of each diagonal step that cuts a blocked corner.
+
+        ``None`` when a diagonal step has both orthogonal cells blocked (it only touches a vertex).
+        """
+        step = np.diff(cells, axis=0)
+        diag = np.flatnonzero((step[:, 0] != 0) & (step[:, 1] != 0))
+        if len(diag) == 0:
+            return cells
+        a = cells[diag]
+        via_x = np.stack([a[:, 0], a[:, 1] + step[diag, 1]], axis=1)  # (y, x + dx)
+        via_y = np.stack([a[:, 0] + step[diag, 0], a[:, 1]], axis=1)  # (y + dy, x)
+        ok_x = np.isfinite(costs[via_x[:, 0], via_x[:, 1]])
+        ok_y = np.isfinite(costs[via_y[:, 0], via_y[:, 1]])
+        if np.any(~ok_x & ~ok_y):
+            return None
+        cut = ~(ok_x & ok_y)
+        if not cut.any():
+            return cells
+        via = np.where(ok_x[cut, None], via_x[cut], via_y[cut])
+        return np.insert(cells, diag[cut] + 1, via, axis=0)
 
     def path_length(self, path: np.ndarray) -> float:
         """Length (m) of a polyline ``(K, 2)``; ``inf`` for an empty (unreachable) path."""
@@ -234,7 +263,7 @@ class NavGrid:
         anchor = 0
         j = 1
         while j < len(points):
-            # Neighbouring cells of the traced path always connect; further ones need sight.
+            # Edge-neighbouring cells of the traced path always connect; further ones need sight.
             if j == anchor + 1 or self.segment_is_navigable(points[anchor], points[j]):
                 j += 1
                 continue
