@@ -133,6 +133,10 @@ class RunLogger:
                 self.logger.log_scalar(name, value, step=int(frames))
         self._file.write(json.dumps(row) + "\n")
         self._file.flush()
+        if self.backend == "csv":
+            # torchrl's CSVExperiment keeps every logged value in memory as well as on disk;
+            # over a 15 M-frame run that is steady RAM growth for nothing (the files hold them)
+            self.logger.experiment.scalars.clear()
 
     def write_summary(self, summary: dict) -> Path:
         """``summary.json`` (final metrics, validation), atomically."""

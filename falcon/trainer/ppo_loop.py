@@ -254,7 +254,6 @@ class PPOTrainer:
 
         cfg = self.cfg
         total = cfg.trainer.total_frames
-        history: list[dict] = []
         t_start = time.perf_counter()
         frames_start = self.frames
         bar = tqdm(total=total, initial=min(self.frames, total), unit="frame", unit_scale=True, dynamic_ncols=True,
@@ -262,7 +261,6 @@ class PPOTrainer:
         try:
             while self.frames < total:
                 scalars = self.train_step()
-                history.append({k: v for k, v in scalars.items() if k.startswith("episode/")})
                 if self.update % cfg.logger.log_every == 0:
                     self.logger.log(scalars, update=self.update, frames=self.frames)
                 bar.update(min(self.frames, total) - bar.n)
@@ -276,7 +274,7 @@ class PPOTrainer:
             close_callbacks(self.callbacks)
         self.save_checkpoint(final=True)
         wall = time.perf_counter() - t_start
-        summary = final_summary(self, history, wall_seconds=wall, frames_this_run=self.frames - frames_start)
+        summary = final_summary(self, wall_seconds=wall, frames_this_run=self.frames - frames_start)
         self.logger.write_summary(summary)
         self.logger.close()
         return summary

@@ -106,13 +106,16 @@ def validate(trainer) -> dict[str, dict[str, float]]:
     return results
 
 
-def final_summary(trainer, history: list[dict], *, wall_seconds: float, frames_this_run: int) -> dict:
+def final_summary(trainer, *, wall_seconds: float, frames_this_run: int) -> dict:
     """The run's summary: counters, throughput, last training episodes' metrics, validation."""
+    from falcon.trainer.loggers import read_metrics
+
     cfg = trainer.cfg
+    history = read_metrics(trainer.logger.metrics_path) if trainer.logger.metrics_path.exists() else []
     tail = history[-max(1, len(history) // 10):] if history else []
     train_metrics = {}
     for name in TABLE_METRICS + ("return",):
-        values = [row[f"episode/{name}"] for row in tail if f"episode/{name}" in row]
+        values = [row[f"episode/{name}"] for row in tail if row.get(f"episode/{name}") is not None]
         if values:
             train_metrics[name] = float(np.mean(values))
     summary = {
