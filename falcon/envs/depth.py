@@ -129,6 +129,7 @@ class DepthRenderer:
         """Build the embree scenes (or GL buffers), the camera coefficients, the thread pool; warm the kernels."""
         self._lateral, self._up = pixel_coefficients(self.resolution, self.hfov_deg)
         self._buffers: dict[tuple[int, int], dict[str, np.ndarray]] = {}
+        self._plans: dict[bytes, list] = {}  # scene_index bytes -> thread chunks (see _plan)
         self._pool = None
         self._scenes = []
         self._gl = None
@@ -177,7 +178,7 @@ class DepthRenderer:
     def __getstate__(self) -> dict:
         # Embree scenes and threads cannot be pickled (multi-process envs); rebuilt on load.
         state = self.__dict__.copy()
-        for key in ("_device", "_scenes", "_pool", "_buffers", "_gl"):
+        for key in ("_device", "_scenes", "_pool", "_buffers", "_plans", "_gl"):
             state.pop(key, None)
         return state
 
@@ -270,6 +271,10 @@ class DepthRenderer:
         A chunk is ``(row0, row1, [(scene, ray0, ray1), ...])`` over flattened rows
         ``b * n + row``; an embree call covers consecutive rays of one scene.
         """
+        key = scene_index.tobytes()
+        plan = self._plans.get(key)
+        if plan is not None:
+            return plan
         n = self.resolution
         total_rows = n_env * n
         n_chunks = max(1, min(self.num_threads, total_rows))
@@ -283,6 +288,9 @@ class DepthRenderer:
             edges = [ray0, *inner, ray1]
             calls = [(int(scene_index[a // (n * n)]), a, b) for a, b in zip(edges[:-1], edges[1:])]
             chunks.append((row0, row1, calls))
+        if len(self._plans) >= 1024:  # scene assignments change at episode resets; keep the cache small
+            self._plans.clear()
+        self._plans[key] = chunks
         return chunks
 
     def _buffers_for(self, n_env: int, n_human: int) -> dict[str, np.ndarray]:
