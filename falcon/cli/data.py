@@ -17,6 +17,7 @@ from falcon.errors import FalconInputError
 # Modules that contribute subcommands, in the order they appear in --help.
 SUBCOMMAND_MODULES: list[str] = [
     "falcon.cli.data_scenes",
+    "falcon.cli.data_episodes",
 ]
 
 
