@@ -8,7 +8,6 @@ actions) and the rest from a :class:`~falcon.modules.variants.PolicyVariant`:
 >>> from torchrl.data import Bounded, Categorical, Composite, Unbounded
 >>> obs = Composite(depth=Bounded(0, 1, (1, 64, 64)), pointgoal=Unbounded((3,)), prev_action=Categorical(5))
 >>> net = build_policy(obs, Categorical(4), "tiny")
->>> from falcon.modules.recurrent_core import RECURRENT_STATE_H
 >>> td = obs.rand((2,)).set("is_init", torch.ones(2, 1, dtype=torch.bool))
 >>> net.policy(td)["action"].shape, td["action_log_prob"].shape, td["logits"].shape
 (torch.Size([2]), torch.Size([2]), torch.Size([2, 4]))

@@ -5,6 +5,9 @@ the first step of every episode inside it (the row's first step starts a
 segment whatever its flag, since the previous steps are not in the batch).
 The auxiliary heads run their LSTMs and attention per segment, so nothing
 flows between two episodes of the same row, in either time direction.
+(torchrl's LSTMModule does the same with private helpers of
+``torchrl.objectives.value.utils``; this public, index-based version pads to
+the longest segment rather than to T.)
 
 >>> import torch
 >>> is_init = torch.tensor([[True, False, True, False, False], [False, False, False, False, True]])
