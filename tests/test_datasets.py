@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from falcon.cli.data import main as data_main
-from falcon.envs.datasets import BUILTIN, CASTLE_SCENE_ID, data_root, load_dataset
+from falcon.envs.datasets import BUILTIN, CASTLE_SCENE_ID, data_root, load_dataset, scenes_dir
 from falcon.envs.episodes import load_episodes
 from falcon.errors import FalconInputError
 
@@ -52,6 +52,15 @@ def test_cache_is_reused_and_rebuilt_when_the_request_changes(home_val):
     np.testing.assert_array_equal(back[-1].goal, episodes[-1].goal)
 
 
+def test_caller_gets_scenes_and_grids_by_scene_id(home_val):
+    root, (paths, _) = home_val
+    scene_cache, grid_cache = {}, {}
+    got, episodes = load_dataset("social-proc-home", "val", root=root, scenes=scene_cache, navgrids=grid_cache, **TINY)
+    ids = [p.relative_to(scenes_dir("social-proc-home", root)).as_posix() for p in got]
+    assert got == paths and sorted(scene_cache) == sorted(grid_cache) == sorted(ids)
+    assert all(grid_cache[e.scene_id].is_navigable(e.start) for e in episodes)
+
+
 def test_same_seed_same_bytes_anywhere(home_val, tmp_path):
     root, _ = home_val
     load_dataset("social-proc-home", "val", root=tmp_path, **TINY)
@@ -88,7 +97,7 @@ def test_hall_test_split_has_the_castle(shared_scenes, tmp_path):
     (("social-proc-hall", "train"), {}, "has no 'train' split; it has: test"),
     (("social-proc-home", "val"), dict(num_scenes=0), "empty"),
     (("social-proc-home", "val"), dict(episodes_per_scene=0), "empty"),
-    (("social-proc-home", "val"), dict(scenes=3), "unknown dataset option 'scenes'"),
+    (("social-proc-home", "val"), dict(num_scene=3), "unknown dataset option 'num_scene'"),
     (("social-proc-home", "val"), dict(seed=-1), "seed"),
     (("social-proc-home", "val"), dict(sampler={"min_geodesc": 1.0}), "sampler.min_geodesc"),
     (("social-proc-hall", "test"), dict(castle_map="/nowhere/castle.npy"), "castle_map"),

@@ -127,12 +127,20 @@ def data_root(root=None) -> Path:
     return Path(root or os.environ.get(DATA_DIR_ENV) or DEFAULT_ROOT).expanduser()
 
 
-def load_dataset(name: str, split: str, root=None, **options) -> tuple[list[Path], list[Episode]]:
+def scenes_dir(name: str, root=None) -> Path:
+    """The folder a built-in dataset's ``scene_id`` paths are relative to."""
+    return data_root(root) / name / "scenes"
+
+
+def load_dataset(name: str, split: str, root=None, *, scenes: dict | None = None, navgrids: dict | None = None,
+                 **options) -> tuple[list[Path], list[Episode]]:
     """Scene files and episodes of a built-in dataset split, building the cache when needed.
 
     ``options``: the fields of :class:`DatasetOptions`. Returns the scene paths
-    (each episode's ``scene_id`` is its path relative to ``ROOT/NAME/scenes``)
-    and the validated episodes.
+    (each episode's ``scene_id`` is its path relative to :func:`scenes_dir`)
+    and the validated episodes. ``scenes`` / ``navgrids``: optional dicts the
+    loader fills with the Scene and NavGrid of each scene_id (see
+    :func:`~falcon.envs.episodes.load_episodes`), so callers need not build them again.
     """
     if name not in BUILTIN:
         raise FalconInputError(f"unknown dataset {name!r}; known: {', '.join(BUILTIN)}", field="dataset")
@@ -145,7 +153,7 @@ def load_dataset(name: str, split: str, root=None, **options) -> tuple[list[Path
                                path="dataset options", field=unknown[0])
     opts = DatasetOptions(**options)
     base = data_root(root) / name
-    scenes_dir, split_dir = base / "scenes", base / split
+    scene_root, split_dir = base / "scenes", base / split
     plan = _split_plan(name, split, opts)
     if not plan["scenes"] or plan["episodes_per_scene"] == 0:
         raise FalconInputError(f"{name}/{split} would be empty ({len(plan['scenes'])} scenes x "
@@ -155,13 +163,14 @@ def load_dataset(name: str, split: str, root=None, **options) -> tuple[list[Path
     episodes_path = split_dir / f"{split}.json.gz"
     scene_ids = [s["scene_id"] for s in plan["scenes"]]
     if not (_read_json(manifest_path) == plan and episodes_path.is_file()
-            and all((scenes_dir / sid).is_file() for sid in scene_ids)):
-        _build(name, split, plan, opts, scenes_dir, episodes_path)
+            and all((scene_root / sid).is_file() for sid in scene_ids)):
+        _build(name, split, plan, opts, scene_root, episodes_path)
         write_atomic(manifest_path, (json.dumps(plan, indent=2, sort_keys=True) + "\n").encode())
     else:
         log.info("%s/%s: reusing %s", name, split, split_dir)
-    episodes = load_episodes(episodes_path, scenes_dir, navgrid_cell=opts.navgrid_cell, robot_radius=opts.robot_radius)
-    return [scenes_dir / sid for sid in scene_ids], episodes
+    episodes = load_episodes(episodes_path, scene_root, scenes=scenes, navgrids=navgrids,
+                             navgrid_cell=opts.navgrid_cell, robot_radius=opts.robot_radius)
+    return [scene_root / sid for sid in scene_ids], episodes
 
 
 def _split_plan(name: str, split: str, opts: DatasetOptions) -> dict:
@@ -202,12 +211,12 @@ def _castle_map(opts: DatasetOptions) -> Path:
     return path
 
 
-def _build(name: str, split: str, plan: dict, opts: DatasetOptions, scenes_dir: Path, episodes_path: Path) -> None:
+def _build(name: str, split: str, plan: dict, opts: DatasetOptions, scene_root: Path, episodes_path: Path) -> None:
     """Generate the split's scenes and episodes into the cache."""
     sampler = opts.sampler_config()
     scenes, episodes = {}, []
     log.info("%s/%s: building %d scenes x %d episodes in %s", name, split, len(plan["scenes"]),
-             plan["episodes_per_scene"], scenes_dir.parent)
+             plan["episodes_per_scene"], scene_root.parent)
     for k, entry in enumerate(tqdm(plan["scenes"], desc=f"{name}/{split}", unit="scene")):
         sid = entry["scene_id"]
         if entry["family"] == "castle":
@@ -215,7 +224,7 @@ def _build(name: str, split: str, plan: dict, opts: DatasetOptions, scenes_dir: 
             scene = scene_from_topdown(grid, cell=CASTLE_MAP_CELL, name=Path(sid).stem)
         else:
             scene = procedural.generate_scene(entry["family"], entry["seed"])
-        glb = procedural.export_scene(scene, scenes_dir / Path(sid).parent)
+        glb = procedural.export_scene(scene, scene_root / Path(sid).parent)
         # Sample on the grid of the file as the env will load it, not of the in-memory mesh.
         scenes[sid] = load_scene(glb)
         navgrid = build_navgrid(scenes[sid], cell=opts.navgrid_cell, robot_radius=opts.robot_radius)
