@@ -120,6 +120,8 @@ def test_policy_checkpoint_loads_without_aux_heads():
     heads = build_aux_heads(["count", "position", "trajectory"], latent_size=64)
     sd = net.state_dict()
     assert sd and all(k.split(".")[0] in {"trunk", "actor_head", "critic_head"} for k in sd)
+    assert len({v.data_ptr() for v in sd.values()}) == len(sd)  # every weight stored once
+    assert sum(v.numel() for v in sd.values()) == sum(p.numel() for p in net.parameters())
     head_params = {id(p) for p in heads.parameters()}
     assert not head_params & {id(p) for p in net.parameters()}
     torch.manual_seed(1)

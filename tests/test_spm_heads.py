@@ -79,9 +79,11 @@ def test_shapes_sequence_and_single_step(heads, name):
     torch.testing.assert_close(out, as_seq)
 
 
+@pytest.mark.parametrize("mode", ["train", "eval"])  # eval + no_grad takes MultiheadAttention's fast path
 @pytest.mark.parametrize("name", AUX_HEAD_NAMES)
-def test_other_episodes_do_not_change_this_episodes_outputs(heads, name):
+def test_other_episodes_do_not_change_this_episodes_outputs(heads, name, mode):
     head, key = heads[name], OUT_KEYS[name]
+    head.train(mode == "train")
     td = _td(2)
     with torch.no_grad():
         ref = head(td.clone())[key][0, EPISODE]
@@ -94,6 +96,7 @@ def test_other_episodes_do_not_change_this_episodes_outputs(heads, name):
     inside[keys.LATENT][0, 5] += 1.0
     with torch.no_grad():
         moved = head(inside)[key][0, EPISODE]
+    head.train()
     assert not torch.allclose(moved, ref, atol=1e-4)
 
 

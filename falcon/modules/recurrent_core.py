@@ -78,12 +78,13 @@ class RecurrentTrunk(TensorDictModuleBase):
     def __init__(self, variant: PolicyVariant, depth_shape: tuple[int, ...], goal_dim: int = 3, num_prev_actions: int = 5):
         super().__init__()
         self.variant = variant
-        self.encoder = ObservationEncoder(variant, depth_shape, goal_dim, num_prev_actions)
+        encoder = ObservationEncoder(variant, depth_shape, goal_dim, num_prev_actions)
+        # registered once (through the TensorDictModule), so the state_dict holds each weight once
         self.encoder_module = TensorDictModule(
-            self.encoder, in_keys=[keys.DEPTH, keys.POINTGOAL, keys.PREV_ACTION], out_keys=[TRUNK_FEATURES]
+            encoder, in_keys=[keys.DEPTH, keys.POINTGOAL, keys.PREV_ACTION], out_keys=[TRUNK_FEATURES]
         )
         self.lstm = LSTMModule(
-            input_size=self.encoder.out_features,
+            input_size=encoder.out_features,
             hidden_size=variant.hidden_size,
             num_layers=variant.lstm_layers,
             in_keys=[TRUNK_FEATURES, RECURRENT_STATE_H, RECURRENT_STATE_C, keys.IS_INIT],
@@ -98,6 +99,11 @@ class RecurrentTrunk(TensorDictModuleBase):
         self.hidden_size = variant.hidden_size
         self.in_keys = [keys.DEPTH, keys.POINTGOAL, keys.PREV_ACTION, keys.IS_INIT, RECURRENT_STATE_H, RECURRENT_STATE_C]
         self.out_keys = [keys.LATENT, ("next", RECURRENT_STATE_H), ("next", RECURRENT_STATE_C)]
+
+    @property
+    def encoder(self) -> ObservationEncoder:
+        """The observation encoders (depth, point goal, previous action)."""
+        return self.encoder_module.module
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         self.encoder_module(tensordict)
