@@ -75,7 +75,7 @@ def test_head_on_into_wall_stops_at_wall_and_flags():
     assert s
     assert g.is_navigable(p[:2])
     assert p[0] == pytest.approx(2.0)
-    assert y_edge - 0.1 < p[1] <= y_edge + CELL / 2  # moved up to the wall, not through it
+    assert y_edge - CELL / 2 <= p[1] <= y_edge + CELL / 2  # up to the wall (its last cell), not through it
 
 
 @pytest.mark.parametrize("angle_deg", [20, 45, 60, 80])

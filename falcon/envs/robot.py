@@ -37,6 +37,8 @@ STOP, FORWARD, TURN_LEFT, TURN_RIGHT = 0, 1, 2, 3
 NUM_ACTIONS = 4
 # Gaussian sigma (cells) of the clearance smoothing behind obstacle normals.
 _NORMAL_SMOOTHING_CELLS = 2.0
+# Tangential part (fraction of a sub-step) below which a blocked sub-step is not nudged along the wall.
+_NUDGE_MIN_TANGENT = 0.05
 
 
 @dataclass(frozen=True)
@@ -173,10 +175,13 @@ def _forward_kernel(xy, yaw, scene, length, n_sub, navigable, normal, origin, ce
             nxv, nyv = (normal[j, 0], normal[j, 1]) if j >= 0 else (0.0, 0.0)
             into = min(dx * nxv + dy * nyv, 0.0)
             tx, ty = dx - into * nxv, dy - into * nyv
-            ux, uy = tx + 0.5 * cell[s] * nxv, ty + 0.5 * cell[s] * nyv
-            un = math.hypot(ux, uy)
-            if un > h:
-                ux, uy = ux * h / un, uy * h / un
+            ux, uy = 0.0, 0.0
+            # Nudge only a real slide: head-on (no tangent) it would back the robot off the wall.
+            if tx * tx + ty * ty > (_NUDGE_MIN_TANGENT * h) ** 2:
+                ux, uy = tx + 0.5 * cell[s] * nxv, ty + 0.5 * cell[s] * nyv
+                un = math.hypot(ux, uy)
+                if un > h:
+                    ux, uy = ux * h / un, uy * h / un
             if abs(dx) >= abs(dy):
                 ax, ay, bx, by = dx, 0.0, 0.0, dy
             else:
