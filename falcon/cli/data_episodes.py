@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from falcon.cli.data_scenes import _non_negative_int, _positive_int
 from falcon.envs.episode_sampler import EpisodeSamplerConfig, sample_episodes
 from falcon.envs.episodes import save_episodes
 from falcon.envs.navgrid import build_navgrid
@@ -46,20 +47,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--content", action="store_true",
                    help="Habitat layout: an empty FILE plus content/<scene>.json.gz per scene beside it")
     p.set_defaults(func=run_episodes)
-
-
-def _positive_int(text: str) -> int:
-    value = int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
-    return value
-
-
-def _non_negative_int(text: str) -> int:
-    value = int(text)
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
-    return value
 
 
 def find_scenes(root: Path) -> list[Path]:
