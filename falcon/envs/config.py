@@ -15,6 +15,7 @@ DATASETS = ("social-proc-home", "social-proc-hall")
 SPLITS = ("train", "val", "test")
 ENV_REWARDS = ("zero", "pointnav")
 EPISODE_ORDERS = ("random", "sequential")
+RENDERER_BACKENDS = ("embree", "gl")
 
 
 @dataclass
@@ -42,6 +43,7 @@ class EnvConfig:
     episode_order: str = "random"  # random (training) | sequential (evaluation: each episode once, in order)
     psc_distance: float = 1.0  # metres, PSC counts steps with every human at least this far
     renderer_threads: int | None = None  # ray-casting threads (None: all cores)
+    renderer_backend: str = "embree"  # depth renderer: embree (pip-only ray casting) | gl (moderngl + EGL rasterisation, faster)
     extra: dict = field(default_factory=dict)  # forwarded to the dataset builder (sizes), see falcon/envs/datasets.py
 
     def validate(self) -> EnvConfig:
@@ -54,6 +56,8 @@ class EnvConfig:
             raise bad("env_reward", self.env_reward, " | ".join(ENV_REWARDS))
         if self.episode_order not in EPISODE_ORDERS:
             raise bad("episode_order", self.episode_order, " | ".join(EPISODE_ORDERS))
+        if self.renderer_backend not in RENDERER_BACKENDS:
+            raise bad("renderer_backend", self.renderer_backend, " | ".join(RENDERER_BACKENDS))
         if not isinstance(self.num_envs, int) or self.num_envs < 1:
             raise bad("num_envs", self.num_envs, "an integer >= 1")
         if not isinstance(self.resolution, int) or not 8 <= self.resolution <= 1024:

@@ -18,7 +18,6 @@ from falcon.envs.episodes import load_episodes
 from falcon.envs.navgrid import build_navgrid
 from falcon.envs.obstacles import ObstacleSet, obstacles_from_grid
 from falcon.envs.robot import RobotConfig
-from falcon.envs.scene import load_scene
 from falcon.envs.simulator import SimWorld, SocialNavSimulator
 from falcon.envs.socialnav_env import SocialNavEnv
 from falcon.envs.transforms.stack import RewardConfig, build_reward_transforms
@@ -33,8 +32,11 @@ def make_world(cfg: EnvConfig, robot: RobotConfig | None = None) -> SimWorld:
     """Scenes, grids, obstacles and episodes of ``cfg.dataset`` / ``cfg.split``."""
     cfg.validate()
     robot = robot or RobotConfig(dt=cfg.dt)
+    scenes: dict = {}  # scene_id -> Scene, filled by the loaders
+    grids: dict = {}  # scene_id -> NavGrid
     if cfg.dataset in DATASETS:
-        scene_paths, episodes = load_dataset(cfg.dataset, cfg.split, root=cfg.data_dir, **cfg.extra)
+        episodes = load_dataset(cfg.dataset, cfg.split, root=cfg.data_dir, scenes=scenes, navgrids=grids,
+                                **{"robot_radius": robot.radius, "navgrid_cell": NAVGRID_CELL, **cfg.extra})[1]
     else:
         path = Path(cfg.dataset)
         if not path.name.endswith(".json.gz") or not path.is_file():
@@ -45,17 +47,16 @@ def make_world(cfg: EnvConfig, robot: RobotConfig | None = None) -> SimWorld:
         if cfg.scenes_dir is None:
             raise FalconInputError("an episode file needs env.scenes_dir, the folder its scene_id paths are relative to",
                                    path=path, field="env.scenes_dir")
-        episodes = load_episodes(path, cfg.scenes_dir)
-        scene_paths = sorted({Path(cfg.scenes_dir) / e.scene_id for e in episodes})
-    scenes, grids, obstacles = [], [], []
-    for scene_path in scene_paths:
-        scene = load_scene(scene_path)
-        grid = build_navgrid(scene, cell=NAVGRID_CELL, robot_radius=robot.radius)
-        scenes.append(scene)
-        grids.append(grid)
-        obstacles.append(ObstacleSet.from_polygons(obstacles_from_grid(grid.free, grid.origin, grid.cell)))
-    log.info("loaded %d scenes, %d episodes (%s/%s)", len(scenes), len(episodes), cfg.dataset, cfg.split)
-    return SimWorld.build(scenes, grids, obstacles, episodes)
+        episodes = load_episodes(path, cfg.scenes_dir, scenes=scenes, navgrids=grids,
+                                 navgrid_cell=NAVGRID_CELL, robot_radius=robot.radius)
+    scene_ids = sorted({e.scene_id for e in episodes})
+    for sid in scene_ids:  # loaders fill the caches; build what a loader left out
+        if sid not in grids:
+            grids[sid] = build_navgrid(scenes[sid], cell=NAVGRID_CELL, robot_radius=robot.radius)
+    obstacles = [ObstacleSet.from_polygons(obstacles_from_grid(grids[s].free, grids[s].origin, grids[s].cell))
+                 for s in scene_ids]
+    log.info("loaded %d scenes, %d episodes (%s/%s)", len(scene_ids), len(episodes), cfg.dataset, cfg.split)
+    return SimWorld.build(scene_ids, [scenes[s] for s in scene_ids], [grids[s] for s in scene_ids], obstacles, episodes)
 
 
 def make_base_env(cfg: EnvConfig, seed: int = 0, world: SimWorld | None = None,

@@ -32,6 +32,7 @@ _FIELD_CACHE_SIZE = 256  # geodesic fields kept per simulator (one per episode g
 class SimWorld:
     """The static part of a batch: scenes with their grids, obstacles and the episodes on them."""
 
+    scene_ids: list  # str, the episodes' scene_id of each scene, index = scene_index
     scenes: list  # falcon.envs.scene.Scene, index = scene_index
     navgrids: list  # falcon.envs.navgrid.NavGrid per scene
     obstacle_sets: list  # falcon.envs.obstacles.ObstacleSet per scene (ORCA obstacles)
@@ -39,10 +40,11 @@ class SimWorld:
     episode_scene: np.ndarray  # (n_episodes,) int64 scene index of each episode
 
     @classmethod
-    def build(cls, scenes: Sequence, navgrids: Sequence, obstacle_sets: Sequence, episodes: Sequence) -> SimWorld:
+    def build(cls, scene_ids: Sequence[str], scenes: Sequence, navgrids: Sequence, obstacle_sets: Sequence,
+              episodes: Sequence) -> SimWorld:
         if not episodes:
             raise FalconInputError("no episodes: the split is empty", field="episodes")
-        by_id = {s.name: k for k, s in enumerate(scenes)}
+        by_id = {sid: k for k, sid in enumerate(scene_ids)}
         missing = sorted({e.scene_id for e in episodes} - set(by_id))
         if missing:
             raise FalconInputError(
@@ -50,7 +52,7 @@ class SimWorld:
                 field="scene_id",
             )
         episode_scene = np.array([by_id[e.scene_id] for e in episodes], dtype=np.int64)
-        return cls(list(scenes), list(navgrids), list(obstacle_sets), list(episodes), episode_scene)
+        return cls(list(scene_ids), list(scenes), list(navgrids), list(obstacle_sets), list(episodes), episode_scene)
 
 
 class SocialNavSimulator:
@@ -69,7 +71,7 @@ class SocialNavSimulator:
         self.motion = RobotMotion(world.navgrids, self.robot_cfg)
         self.crowd = Crowd(b, m, crowd or CrowdConfig(dt=cfg.dt, avoid_robot=cfg.humans_avoid_robot))
         self.renderer = DepthRenderer([s.mesh for s in world.scenes], resolution=cfg.resolution,
-                                      num_threads=cfg.renderer_threads)
+                                      num_threads=cfg.renderer_threads, backend=cfg.renderer_backend)
         self.metrics = EpisodeMetricsAccumulator(b, MetricsConfig(
             success_distance=cfg.success_distance, personal_space=cfg.psc_distance,
             collision_distance=self.robot_cfg.radius + self.crowd.cfg.human_radius,

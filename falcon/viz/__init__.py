@@ -1,0 +1,1 @@
+"""Visualisation: the rerun debug stream and PNG helpers."""

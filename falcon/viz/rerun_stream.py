@@ -1,0 +1,159 @@
+"""Headless rerun debug stream: every step of chosen sub-environments, written to a ``.rrd`` file.
+
+Per episode (entity prefix ``episode_<n>``) on the ``step`` timeline:
+
+- ``world/scene``: the scene mesh (static), ``world/goal`` (static);
+- ``world/robot`` and ``world/robot_path``: pose and path so far;
+- ``world/humans``, ``world/human_futures``: positions and true time-indexed futures;
+- ``world/predicted_futures``: the trajectory head's prediction, when the
+  tensordict carries ``keys.AUX_HUMAN_FUTURE``;
+- ``depth``: the depth frame (metres); ``map/occupancy`` + ``map/robot``: the top-down grid;
+- ``reward/<term>`` and ``reward/total``: every reward term as a time series.
+
+Open it with ``rerun FILE.rrd``.
+
+>>> rec = RerunRecorder("debug.rrd", env, env_indices=[0])   # doctest: +SKIP
+>>> rec.log_rollout(env.rollout(50))                         # doctest: +SKIP
+>>> rec.close()                                              # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import rerun as rr
+from tensordict import TensorDictBase
+
+from falcon import keys
+
+ROBOT_COLOR = (40, 120, 255)
+HUMAN_COLOR = (255, 90, 40)
+FUTURE_COLOR = (255, 200, 0)
+PREDICTED_COLOR = (170, 0, 255)
+GOAL_COLOR = (0, 200, 80)
+
+
+class RerunRecorder:
+    """Writes the steps of ``env_indices`` sub-environments of a SocialNav env to ``path``.
+
+    ``env`` is the (possibly transformed) env whose base is a
+    :class:`~falcon.envs.socialnav_env.SocialNavEnv`: its scenes and grids give the
+    static layers. ``max_episodes`` caps the episodes written (the file grows by
+    about 70 kB per step at 128²).
+    """
+
+    def __init__(self, path: str | os.PathLike, env, env_indices=(0,), max_episodes: int | None = 20,
+                 application_id: str = "falcon"):
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        base = getattr(env, "base_env", env)
+        self.sim = base.sim
+        self.env_indices = [int(i) for i in env_indices]
+        self.max_episodes = max_episodes
+        self.rec = rr.RecordingStream(application_id, recording_id=self.path.stem)
+        self.rec.save(str(self.path))
+        self.rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        self._episode = {i: None for i in self.env_indices}  # current episode number per env
+        self._step = {i: 0 for i in self.env_indices}
+        self._path = {i: [] for i in self.env_indices}
+        self._episodes_written = 0
+        self._meshes_logged: set[int] = set()
+
+    # --- public ------------------------------------------------------------------------
+    def log_rollout(self, rollout: TensorDictBase) -> None:
+        """Log a (B, T) rollout or collector batch, step by step, for the chosen sub-environments."""
+        if rollout.batch_dims == 1:
+            rollout = rollout.unsqueeze(-1)
+        for t in range(rollout.shape[-1]):
+            self.log_step(rollout[:, t])
+
+    def log_step(self, td: TensorDictBase) -> None:
+        """Log one step of a (B,) tensordict holding the ``"next"`` entries of a step."""
+        nxt = td.get("next", td)
+        for i in self.env_indices:
+            first = bool(td.get(keys.IS_INIT)[i].item()) if keys.IS_INIT in td.keys() else self._episode[i] is None
+            if first or self._episode[i] is None:
+                if not self._start_episode(i, td):
+                    continue
+            if self._episode[i] == -1:
+                continue
+            self._log_env_step(i, nxt)
+            if bool(nxt.get("done")[i].item()):
+                self._episode[i] = None
+
+    def close(self) -> None:
+        """Flush and close the file."""
+        self.rec.flush()
+        self.rec.disconnect()
+
+    # --- internals ---------------------------------------------------------------------
+    def _start_episode(self, i: int, td: TensorDictBase) -> bool:
+        if self.max_episodes is not None and self._episodes_written >= self.max_episodes:
+            self._episode[i] = -1
+            return False
+        self._episode[i] = self._episodes_written
+        self._episodes_written += 1
+        self._step[i] = 0
+        self._path[i] = []
+        prefix = self._prefix(i)
+        scene_k = int(td.get(keys.SCENE_INDEX)[i].item())
+        scene = self.sim.world.scenes[scene_k]
+        grid = self.sim.world.navgrids[scene_k]
+        mesh = scene.mesh
+        self.rec.log(f"{prefix}/world/scene", rr.Mesh3D(vertex_positions=np.asarray(mesh.vertices, np.float32),
+                                                        triangle_indices=np.asarray(mesh.faces, np.uint32)), static=True)
+        goal = td.get(keys.GOAL_WORLD)[i].numpy()
+        self.rec.log(f"{prefix}/world/goal", rr.Points3D([[goal[0], goal[1], grid.floor_z + 0.05]], radii=0.2,
+                                                         colors=[GOAL_COLOR]), static=True)
+        occupancy = np.where(grid.navigable, 255, np.where(grid.free, 160, 40)).astype(np.uint8)[::-1]
+        self.rec.log(f"{prefix}/map/occupancy", rr.Image(occupancy), static=True)
+        episode = self.sim.world.episodes[int(td.get(keys.EPISODE_INDEX)[i].item())]
+        self.rec.log(f"{prefix}/episode_id", rr.TextDocument(str(episode.episode_id)), static=True)
+        return True
+
+    def _prefix(self, i: int) -> str:
+        return f"episode_{self._episode[i]:04d}"
+
+    def _log_env_step(self, i: int, nxt: TensorDictBase) -> None:
+        rec, prefix = self.rec, self._prefix(i)
+        rec.set_time("step", sequence=self._step[i])
+        self._step[i] += 1
+        pose = nxt.get(keys.ROBOT_POSE)[i].numpy().astype(np.float64)
+        grid = self.sim.world.navgrids[int(nxt.get(keys.SCENE_INDEX)[i].item())]
+        z = grid.floor_z
+        self._path[i].append([pose[0], pose[1], z + 0.05])
+        heading = [np.cos(pose[2]) * 0.4, np.sin(pose[2]) * 0.4, 0.0]
+        rec.log(f"{prefix}/world/robot", rr.Points3D([[pose[0], pose[1], z + 0.6]], radii=0.25, colors=[ROBOT_COLOR]))
+        rec.log(f"{prefix}/world/robot_heading", rr.Arrows3D(origins=[[pose[0], pose[1], z + 1.25]], vectors=[heading],
+                                                             colors=[ROBOT_COLOR]))
+        rec.log(f"{prefix}/world/robot_path", rr.LineStrips3D([self._path[i]], colors=[ROBOT_COLOR], radii=0.03))
+        mask = nxt.get(keys.HUMAN_MASK)[i].numpy()
+        humans = nxt.get(keys.HUMAN_POS_WORLD)[i].numpy()[mask]
+        rec.log(f"{prefix}/world/humans", rr.Points3D(np.c_[humans, np.full(len(humans), z + 0.85)], radii=0.3,
+                                                      colors=[HUMAN_COLOR]))
+        futures = self._to_world(nxt.get(keys.HUMAN_FUTURE)[i].numpy()[mask], pose)
+        rec.log(f"{prefix}/world/human_futures", rr.LineStrips3D(
+            [np.c_[np.vstack([h[None], f]), np.full(len(f) + 1, z + 0.1)] for h, f in zip(humans, futures)],
+            colors=[FUTURE_COLOR], radii=0.03))
+        if keys.AUX_HUMAN_FUTURE in nxt.keys(True) or keys.AUX_HUMAN_FUTURE in nxt.keys(True, True):
+            predicted = self._to_world(nxt.get(keys.AUX_HUMAN_FUTURE)[i].detach().numpy()[mask], pose)
+            rec.log(f"{prefix}/world/predicted_futures", rr.LineStrips3D(
+                [np.c_[f, np.full(len(f), z + 0.15)] for f in predicted], colors=[PREDICTED_COLOR], radii=0.03))
+        depth = nxt.get(keys.DEPTH)[i, 0].numpy() * self.sim.renderer.max_depth
+        rec.log(f"{prefix}/depth", rr.DepthImage((depth * 1000).astype(np.uint16), meter=1000.0))
+        cell = grid.world_to_cell(pose[:2])
+        rec.log(f"{prefix}/map/robot", rr.Points2D([[cell[1], grid.shape[0] - 1 - cell[0]]], radii=3.0,
+                                                   colors=[ROBOT_COLOR]))
+        rec.log(f"{prefix}/reward/total", rr.Scalars(float(nxt.get(keys.REWARD)[i].item())))
+        if keys.REWARD_TERMS in nxt.keys():
+            for name, value in nxt.get(keys.REWARD_TERMS).items():
+                rec.log(f"{prefix}/reward/{name}", rr.Scalars(float(value[i].item())))
+
+    @staticmethod
+    def _to_world(points_robot: np.ndarray, pose: np.ndarray) -> np.ndarray:
+        """(..., 2) robot-frame points into the world frame of ``pose``."""
+        c, s = np.cos(pose[2]), np.sin(pose[2])
+        x, y = points_robot[..., 0], points_robot[..., 1]
+        return np.stack([pose[0] + c * x - s * y, pose[1] + s * x + c * y], axis=-1)
