@@ -33,6 +33,7 @@ BatchCallback = Callable[[TensorDictBase, dict], Any]
 #: ``viz.name`` -> ``"module:function"`` building the stream's callback (``None``: no stream)
 VIZ_FACTORIES: dict[str, str | None] = {
     "none": None,
+    "rerun": "falcon.viz.rerun_callback:make_rerun_stream",
 }
 
 

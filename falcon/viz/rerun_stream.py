@@ -66,20 +66,20 @@ class RerunRecorder:
         """Log a (B, T) rollout or collector batch, step by step, for the chosen sub-environments."""
         if rollout.batch_dims == 1:
             rollout = rollout.unsqueeze(-1)
+        rollout = rollout.cpu()
         for t in range(rollout.shape[-1]):
             self.log_step(rollout[:, t])
 
     def log_step(self, td: TensorDictBase) -> None:
-        """Log one step of a (B,) tensordict holding the ``"next"`` entries of a step."""
-        nxt = td.get("next", td)
+        """Log one step of a (B,) tensordict: the state at the root, the reward and ``done`` under ``"next"``."""
+        nxt = td.get("next")
+        is_init = td.get(keys.IS_INIT) if keys.IS_INIT in td.keys() else None
         for i in self.env_indices:
-            first = bool(td.get(keys.IS_INIT)[i].item()) if keys.IS_INIT in td.keys() else self._episode[i] is None
-            if first or self._episode[i] is None:
-                if not self._start_episode(i, td):
-                    continue
+            if self._episode[i] is None or (is_init is not None and bool(is_init[i].item())):
+                self._start_episode(i, td)
             if self._episode[i] == -1:
                 continue
-            self._log_env_step(i, nxt)
+            self._log_env_step(i, td, nxt)
             if bool(nxt.get("done")[i].item()):
                 self._episode[i] = None
 
@@ -89,10 +89,10 @@ class RerunRecorder:
         self.rec.disconnect()
 
     # --- internals ---------------------------------------------------------------------
-    def _start_episode(self, i: int, td: TensorDictBase) -> bool:
+    def _start_episode(self, i: int, td: TensorDictBase) -> None:
         if self.max_episodes is not None and self._episodes_written >= self.max_episodes:
             self._episode[i] = -1
-            return False
+            return
         self._episode[i] = self._episodes_written
         self._episodes_written += 1
         self._step[i] = 0
@@ -111,17 +111,16 @@ class RerunRecorder:
         self.rec.log(f"{prefix}/map/occupancy", rr.Image(occupancy), static=True)
         episode = self.sim.world.episodes[int(td.get(keys.EPISODE_INDEX)[i].item())]
         self.rec.log(f"{prefix}/episode_id", rr.TextDocument(str(episode.episode_id)), static=True)
-        return True
 
     def _prefix(self, i: int) -> str:
         return f"episode_{self._episode[i]:04d}"
 
-    def _log_env_step(self, i: int, nxt: TensorDictBase) -> None:
+    def _log_env_step(self, i: int, state: TensorDictBase, nxt: TensorDictBase) -> None:
         rec, prefix = self.rec, self._prefix(i)
         rec.set_time("step", sequence=self._step[i])
         self._step[i] += 1
-        pose = nxt.get(keys.ROBOT_POSE)[i].numpy().astype(np.float64)
-        grid = self.sim.world.navgrids[int(nxt.get(keys.SCENE_INDEX)[i].item())]
+        pose = state.get(keys.ROBOT_POSE)[i].numpy().astype(np.float64)
+        grid = self.sim.world.navgrids[int(state.get(keys.SCENE_INDEX)[i].item())]
         z = grid.floor_z
         self._path[i].append([pose[0], pose[1], z + 0.05])
         heading = [np.cos(pose[2]) * 0.4, np.sin(pose[2]) * 0.4, 0.0]
@@ -129,19 +128,19 @@ class RerunRecorder:
         rec.log(f"{prefix}/world/robot_heading", rr.Arrows3D(origins=[[pose[0], pose[1], z + 1.25]], vectors=[heading],
                                                              colors=[ROBOT_COLOR]))
         rec.log(f"{prefix}/world/robot_path", rr.LineStrips3D([self._path[i]], colors=[ROBOT_COLOR], radii=0.03))
-        mask = nxt.get(keys.HUMAN_MASK)[i].numpy()
-        humans = nxt.get(keys.HUMAN_POS_WORLD)[i].numpy()[mask]
+        mask = state.get(keys.HUMAN_MASK)[i].numpy()
+        humans = state.get(keys.HUMAN_POS_WORLD)[i].numpy()[mask]
         rec.log(f"{prefix}/world/humans", rr.Points3D(np.c_[humans, np.full(len(humans), z + 0.85)], radii=0.3,
                                                       colors=[HUMAN_COLOR]))
-        futures = self._to_world(nxt.get(keys.HUMAN_FUTURE)[i].numpy()[mask], pose)
+        futures = self._to_world(state.get(keys.HUMAN_FUTURE)[i].numpy()[mask], pose)
         rec.log(f"{prefix}/world/human_futures", rr.LineStrips3D(
             [np.c_[np.vstack([h[None], f]), np.full(len(f) + 1, z + 0.1)] for h, f in zip(humans, futures)],
             colors=[FUTURE_COLOR], radii=0.03))
-        if keys.AUX_HUMAN_FUTURE in nxt.keys(True) or keys.AUX_HUMAN_FUTURE in nxt.keys(True, True):
-            predicted = self._to_world(nxt.get(keys.AUX_HUMAN_FUTURE)[i].detach().numpy()[mask], pose)
+        if keys.AUX_HUMAN_FUTURE in state.keys(True, True):
+            predicted = self._to_world(state.get(keys.AUX_HUMAN_FUTURE)[i].detach().numpy()[mask], pose)
             rec.log(f"{prefix}/world/predicted_futures", rr.LineStrips3D(
                 [np.c_[f, np.full(len(f), z + 0.15)] for f in predicted], colors=[PREDICTED_COLOR], radii=0.03))
-        depth = nxt.get(keys.DEPTH)[i, 0].numpy() * self.sim.renderer.max_depth
+        depth = state.get(keys.DEPTH)[i, 0].numpy() * self.sim.renderer.max_depth
         rec.log(f"{prefix}/depth", rr.DepthImage((depth * 1000).astype(np.uint16), meter=1000.0))
         cell = grid.world_to_cell(pose[:2])
         rec.log(f"{prefix}/map/robot", rr.Points2D([[cell[1], grid.shape[0] - 1 - cell[0]]], radii=3.0,

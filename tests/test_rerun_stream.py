@@ -1,0 +1,55 @@
+"""The rerun debug stream: a short stream is a valid .rrd holding the expected entity paths."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+from falcon.envs.config import EnvConfig
+from falcon.envs.make_env import make_env, make_world
+from falcon.viz.rerun_stream import RerunRecorder
+
+RERUN = Path(sys.executable).with_name("rerun")
+
+
+@pytest.fixture(scope="module")
+def env(tmp_path_factory):
+    cfg = EnvConfig(num_envs=2, resolution=16, split="val", max_steps=12,
+                    data_dir=str(tmp_path_factory.mktemp("data")), extra={"num_scenes": 1, "episodes_per_scene": 3})
+    return make_env(cfg, seed=0, world=make_world(cfg))
+
+
+def _entity_paths(path: Path) -> str:
+    out = subprocess.run([str(RERUN), "rrd", "print", "--verbose", str(path)], capture_output=True, text=True, check=True)
+    return out.stdout + out.stderr
+
+
+def test_stream_is_valid_and_has_entities(env, tmp_path):
+    torch.manual_seed(0)
+    rollout = env.rollout(30, break_when_any_done=False)
+    path = tmp_path / "debug.rrd"
+    rec = RerunRecorder(path, env, env_indices=[0, 1], max_episodes=3)
+    rec.log_rollout(rollout)
+    rec.close()
+    assert path.stat().st_size > 10_000
+    subprocess.run([str(RERUN), "rrd", "verify", str(path)], check=True, capture_output=True)
+    listing = _entity_paths(path)
+    for entity in ("episode_0000/world/scene", "episode_0000/world/robot", "episode_0000/world/robot_path",
+                   "episode_0000/world/humans", "episode_0000/world/human_futures", "episode_0000/depth",
+                   "episode_0000/map/occupancy", "episode_0000/reward/total", "episode_0000/reward/proximity",
+                   "episode_0000/reward/pointnav", "episode_0002/world/goal"):
+        assert entity in listing, entity
+    # max_episodes caps the number of episodes written
+    assert "episode_0003" not in listing
+
+
+def test_unknown_option_is_rejected(tmp_path):
+    from falcon.errors import FalconInputError
+    from falcon.viz.rerun_callback import RerunTrainingStream
+
+    with pytest.raises(FalconInputError, match="viz.options"):
+        RerunTrainingStream({"fps": 3}, tmp_path)
