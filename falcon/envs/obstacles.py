@@ -49,6 +49,8 @@ class ObstacleSet:
     node_vertex: np.ndarray  # (T,) int64 splitting edge (start vertex) of each k-d tree node, pre-order
     node_left: np.ndarray  # (T,) int64 child node on the splitting edge's left, -1 = none
     node_right: np.ndarray  # (T,) int64 child node on its right, -1 = none
+    node_box: np.ndarray  # (T, 4) float64 (min x, min y, max x, max y) of the edges in the node's subtree
+    node_edge: np.ndarray  # (T, 5) float64 the node's edge: start x, y, end x, y, squared length
 
     @property
     def n_vertices(self) -> int:
@@ -89,7 +91,8 @@ class ObstacleSet:
             base += n
         if base == 0:
             empty_i = np.zeros(0, np.int64)
-            return cls(np.zeros((0, 2)), np.zeros((0, 2)), empty_i, empty_i, np.zeros(0, bool), empty_i, empty_i, empty_i)
+            return cls(np.zeros((0, 2)), np.zeros((0, 2)), empty_i, empty_i, np.zeros(0, bool), empty_i, empty_i,
+                       empty_i, np.zeros((0, 4)), np.zeros((0, 5)))
         arrays = (
             np.concatenate(pts),
             np.concatenate(unit),
@@ -195,7 +198,28 @@ def _build_tree(point, unit_dir, next_, prev, convex):
         stack.append((np.array(right, np.int64), node, 1))
         stack.append((np.array(left, np.int64), node, 0))
     tree = (np.array(node_vertex, np.int64), np.array(node_left, np.int64), np.array(node_right, np.int64))
-    return (P[:n].copy(), U[:n].copy(), N[:n].copy(), R[:n].copy(), C[:n].copy()) + tree
+    P, N = P[:n].copy(), N[:n].copy()
+    a, b = P[tree[0]], P[N[tree[0]]]
+    e = b - a
+    node_edge = np.concatenate([a, b, (e[:, 0] * e[:, 0] + e[:, 1] * e[:, 1])[:, None]], axis=1)
+    return (P, U[:n].copy(), N, R[:n].copy(), C[:n].copy()) + tree + (_subtree_boxes(P, N, *tree), node_edge)
+
+
+def _subtree_boxes(point, next_, node_vertex, node_left, node_right):
+    """Bounding box of every subtree's edges. Nodes are in pre-order, so children follow parents.
+
+    The ORCA kernel skips a subtree whose box is out of an agent's range: it holds
+    no neighbour, so the neighbours found, and their order, are RVO2's.
+    """
+    a = point[node_vertex]
+    b = point[next_[node_vertex]]
+    box = np.concatenate([np.minimum(a, b), np.maximum(a, b)], axis=1)
+    for node in range(len(node_vertex) - 1, -1, -1):
+        for child in (node_left[node], node_right[node]):
+            if child >= 0:
+                box[node, :2] = np.minimum(box[node, :2], box[child, :2])
+                box[node, 2:] = np.maximum(box[node, 2:], box[child, 2:])
+    return box
 
 
 @dataclass(frozen=True, eq=False)
@@ -215,8 +239,11 @@ class ObstaclePack:
     node_vertex: np.ndarray  # (T,) global vertex index
     node_left: np.ndarray  # (T,) global node index, -1 = none
     node_right: np.ndarray  # (T,)
+    node_box: np.ndarray  # (T, 4)
+    node_edge: np.ndarray  # (T, 5)
     set_vert_start: np.ndarray  # (S + 1,) int64
     set_root: np.ndarray  # (S,) global root node of each set, -1 = no obstacles
+    max_vertices: int  # most vertices in one set (sizes the per-agent scratch buffers)
 
     @classmethod
     def from_sets(cls, sets: Sequence[ObstacleSet]) -> ObstaclePack:
@@ -245,14 +272,12 @@ class ObstaclePack:
             node_vertex=cat([s.node_vertex + v0 for s, v0, _ in z], np.int64),
             node_left=cat([shift(s.node_left, t0) for s, _, t0 in z], np.int64),
             node_right=cat([shift(s.node_right, t0) for s, _, t0 in z], np.int64),
+            node_box=cat([s.node_box for s in sets], np.float64, 4),
+            node_edge=cat([s.node_edge for s in sets], np.float64, 5),
             set_vert_start=vstart,
             set_root=np.where(nt > 0, tstart[:-1], -1).astype(np.int64),
+            max_vertices=int(nv.max()) if len(nv) else 0,
         )
-
-    @property
-    def max_vertices(self) -> int:
-        """Most vertices in one set (sizes the per-agent scratch buffers)."""
-        return int(np.diff(self.set_vert_start).max()) if self.sets else 0
 
 
 EMPTY_PACK = ObstaclePack.from_sets([ObstacleSet.from_polygons([])])
@@ -324,3 +349,19 @@ def _signed_area(xy: np.ndarray) -> float:
     """Shoelace area, > 0 for a counter-clockwise loop."""
     x, y = xy[:, 0], xy[:, 1]
     return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
+
+
+def obstacles_for_navgrid(navgrid, island: int | None = None, **kwargs) -> list[np.ndarray]:
+    """Obstacle polygons around the free floor that agents on ``navgrid`` can reach.
+
+    Free pockets holding no navigable cell (of ``island``, or of any island when
+    ``None``) are treated as solid, so their boundaries, which agents could only
+    see from behind a wall, add no ORCA lines. ``kwargs`` go to :func:`obstacles_from_grid`.
+    """
+    from scipy import ndimage
+
+    reach = navgrid.navigable if island is None else navgrid.islands == int(island)
+    labels, _ = ndimage.label(navgrid.free, structure=np.ones((3, 3), bool))
+    keep = np.unique(labels[reach & navgrid.free])
+    keep = keep[keep > 0]
+    return obstacles_from_grid(np.isin(labels, keep), navgrid.origin, navgrid.cell, **kwargs)
