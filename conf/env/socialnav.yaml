@@ -20,4 +20,5 @@ pointnav_success: 10.0  # β_succ on success (env_reward=pointnav only)
 episode_order: random  # random (training) | sequential (evaluation: each episode once, in order)
 psc_distance: 1.0  # metres; PSC counts steps with every human at least this far
 renderer_threads: null  # depth ray-casting threads (null: all cores)
+renderer_backend: embree  # depth renderer: embree (pip-only ray casting) | gl (moderngl + EGL rasterisation, faster)
 extra: {}  # options of the dataset builder (sizes), see falcon/envs/datasets.py
