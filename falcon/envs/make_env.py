@@ -16,7 +16,7 @@ from falcon.envs.config import DATASETS, EnvConfig
 from falcon.envs.datasets import load_dataset
 from falcon.envs.episodes import load_episodes
 from falcon.envs.navgrid import build_navgrid
-from falcon.envs.obstacles import ObstacleSet, obstacles_from_grid
+from falcon.envs.obstacles import ObstacleSet, obstacles_for_navgrid
 from falcon.envs.robot import RobotConfig
 from falcon.envs.simulator import SimWorld, SocialNavSimulator
 from falcon.envs.socialnav_env import SocialNavEnv
@@ -53,8 +53,7 @@ def make_world(cfg: EnvConfig, robot: RobotConfig | None = None) -> SimWorld:
     for sid in scene_ids:  # loaders fill the caches; build what a loader left out
         if sid not in grids:
             grids[sid] = build_navgrid(scenes[sid], cell=NAVGRID_CELL, robot_radius=robot.radius)
-    obstacles = [ObstacleSet.from_polygons(obstacles_from_grid(grids[s].free, grids[s].origin, grids[s].cell))
-                 for s in scene_ids]
+    obstacles = [ObstacleSet.from_polygons(obstacles_for_navgrid(grids[s])) for s in scene_ids]
     log.info("loaded %d scenes, %d episodes (%s/%s)", len(scene_ids), len(episodes), cfg.dataset, cfg.split)
     return SimWorld.build(scene_ids, [scenes[s] for s in scene_ids], [grids[s] for s in scene_ids], obstacles, episodes)
 
