@@ -106,8 +106,8 @@ def test_batch_elements_are_independent():
     batched = orca_step(pos, np.zeros_like(pos), pref, 0.2, 1.0)
     for b in range(5):
         np.testing.assert_allclose(batched[b], orca_step(pos[b], np.zeros((4, 2)), pref[b], 0.2, 1.0), atol=1e-12)
-    serial = orca_step(pos, np.zeros_like(pos), pref, 0.2, 1.0, parallel=False)
-    np.testing.assert_array_equal(serial, batched)
+    threaded = orca_step(pos, np.zeros_like(pos), pref, 0.2, 1.0, parallel=True)
+    np.testing.assert_array_equal(threaded, batched)
 
 
 def test_lp3_minimises_worst_violation():

@@ -294,18 +294,16 @@ def obstacles_from_grid(
 
     ``free_mask`` ``(ny, nx)`` bool (True = free floor), indexed ``[iy, ix]`` with
     cell ``(iy, ix)`` centred at ``origin + ((ix + 0.5) * cell, (iy + 0.5) * cell)``;
-    off-grid counts as solid. The boundary between free and solid cells (the cell
-    edges, from marching squares at level 0.5) is traced into closed loops, each
-    oriented with free space on its right: counter-clockwise around solid
-    obstacles, clockwise for the boundary enclosing a free region. Loops are
-    simplified with a topology-preserving Douglas-Peucker of tolerance
-    ``simplify`` metres (default one cell); loops enclosing less than
-    ``min_area_m2`` (default two cells) are dropped; a loop that collapses to two
-    points becomes a two-sided segment.
+    off-grid counts as solid. The free cells are merged into exact polygons
+    (cell edges), simplified by a topology-preserving Douglas-Peucker of
+    tolerance ``simplify`` metres (default one cell, which removes the staircase
+    of slanted walls but keeps box corners) and returned in RVO2's convention:
+    each free region's outer boundary clockwise, each solid obstacle inside it
+    counter-clockwise. Regions and obstacles smaller than ``min_area_m2``
+    (default two cells) are dropped.
     """
-    from scipy import ndimage
-    from shapely.geometry import LinearRing
-    from skimage.measure import find_contours
+    import shapely
+    from shapely.geometry.polygon import orient
 
     free = np.asarray(free_mask, dtype=bool)
     if free.ndim != 2:
@@ -315,40 +313,29 @@ def obstacles_from_grid(
     origin = np.asarray(origin, dtype=np.float64).reshape(2)
     tol = float(cell if simplify is None else simplify)
     min_area = 2.0 * cell * cell if min_area_m2 is None else float(min_area_m2)
-    padded = np.pad(free, 1, constant_values=False).astype(np.float64)
+    # Runs of free cells along each row, as boxes; their union is the free floor.
+    padded = np.pad(free, ((0, 0), (1, 1)), constant_values=False).astype(np.int8)
+    step = np.diff(padded, axis=1)
+    rows, starts = np.nonzero(step == 1)
+    _, ends = np.nonzero(step == -1)  # same row-major order as starts
+    if len(rows) == 0:
+        return []
+    x = origin[0] + np.arange(free.shape[1] + 1) * cell
+    y = origin[1] + np.arange(free.shape[0] + 1) * cell
+    region = shapely.union_all(shapely.box(x[starts], y[rows], x[ends], y[rows + 1]))
+    # Drop collinear points first so that every ring starts on a corner, which
+    # Douglas-Peucker keeps (it fixes a ring's first point).
+    region = region.simplify(0.0).simplify(tol, preserve_topology=True)
     polygons = []
-    for contour in find_contours(padded, 0.5):
-        if len(contour) < 4:
+    for poly in getattr(region, "geoms", [region]):
+        if poly.geom_type != "Polygon" or poly.area < min_area:
             continue
-        rc = contour[:-1] if np.allclose(contour[0], contour[-1]) else contour
-        # Which side is free: sample the (bilinear) mask just right of every edge.
-        a, b = rc, np.roll(rc, -1, axis=0)
-        mid = 0.5 * (a + b)
-        d = b - a  # (drow, dcol) = (dy, dx) in cells
-        right = np.stack([-d[:, 1], d[:, 0]], axis=1)  # right of (dx, dy) is (dy, -dx), here as (row, col)
-        right /= np.maximum(np.linalg.norm(right, axis=1, keepdims=True), 1e-12)
-        probe = mid + 0.25 * right
-        free_right = ndimage.map_coordinates(padded, probe.T, order=1, mode="constant", cval=0.0) > 0.5
-        xy = origin + (rc[:, ::-1] - 1.0 + 0.5) * cell  # padded (row, col) -> world (x, y)
-        if free_right.mean() < 0.5:
-            xy = xy[::-1]
-        ring = LinearRing(xy)
-        area = abs(_signed_area(xy))
-        if area < min_area:
-            continue
-        simple = ring.simplify(tol, preserve_topology=True)
-        pts = np.asarray(simple.coords)[:-1]
-        if len(pts) >= 3 and abs(_signed_area(pts)) > 0 and np.sign(_signed_area(pts)) == np.sign(_signed_area(xy)):
-            polygons.append(pts)
-        elif len(pts) >= 2:
-            polygons.append(pts[[0, len(pts) // 2]] if len(pts) > 2 else pts)
+        poly = orient(poly, sign=-1.0)  # exterior clockwise, holes counter-clockwise
+        for ring in [poly.exterior, *poly.interiors]:
+            pts = np.asarray(ring.coords)[:-1]
+            if len(pts) >= 3 and abs(_signed_area(pts)) >= min_area:
+                polygons.append(pts)
     return polygons
-
-
-def _signed_area(xy: np.ndarray) -> float:
-    """Shoelace area, > 0 for a counter-clockwise loop."""
-    x, y = xy[:, 0], xy[:, 1]
-    return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
 
 
 def obstacles_for_navgrid(navgrid, island: int | None = None, **kwargs) -> list[np.ndarray]:
@@ -365,3 +352,9 @@ def obstacles_for_navgrid(navgrid, island: int | None = None, **kwargs) -> list[
     keep = np.unique(labels[reach & navgrid.free])
     keep = keep[keep > 0]
     return obstacles_from_grid(np.isin(labels, keep), navgrid.origin, navgrid.cell, **kwargs)
+
+
+def _signed_area(xy: np.ndarray) -> float:
+    """Shoelace area, > 0 for a counter-clockwise loop."""
+    x, y = xy[:, 0], xy[:, 1]
+    return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))

@@ -114,7 +114,7 @@ def params_args(params: OrcaParams, dt: float | None = None) -> tuple:
             float(params.time_horizon_obst), float(params.time_step if dt is None else dt))
 
 
-def orca_batch_kernel(parallel: bool = True):
+def orca_batch_kernel(parallel: bool = False):
     """The compiled batch kernel (for callers that keep their own arrays, e.g. the crowd)."""
     return _orca_batch_parallel if parallel else _orca_batch_serial
 
@@ -129,7 +129,7 @@ def orca_step(
     obstacles: ObstacleSet | ObstaclePack | Sequence[ObstacleSet] | None = None,
     params: OrcaParams = OrcaParams(),
     obstacle_index: np.ndarray | None = None,
-    parallel: bool = True,
+    parallel: bool = False,
     return_feasible: bool = False,
 ) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
     """One ORCA step: the new velocities of all agents, from the previous state.
@@ -144,7 +144,8 @@ def orca_step(
             sets (one per group, or indexed by ``obstacle_index``) or an :class:`ObstaclePack`.
         params: :class:`OrcaParams` (neighbours, horizons, time step).
         obstacle_index: ``(...)`` int, the set of each group (``-1`` = no obstacles).
-        parallel: run batch elements on numba's thread pool (else one thread).
+        parallel: run batch elements on numba's thread pool (default one thread:
+            measured faster on this project's 2 shared cores, see BENCHMARKS.md).
         return_feasible: also return ``(..., N)`` bool, False where the 2D linear
             program was infeasible and the 3D fallback was used.
 
