@@ -38,7 +38,7 @@ class OrcaParams:
     neighbor_dist: float = 5.0  # m, agents farther than this are ignored
     max_neighbors: int = 10  # nearest agents considered per agent
     time_horizon: float = 2.0  # s, horizon of the agent-agent velocity obstacles
-    time_horizon_obst: float = 1.0  # s, horizon of the agent-obstacle velocity obstacles
+    time_horizon_obst: float = 0.5  # s, horizon of the agent-obstacle velocity obstacles (>= time_step)
     time_step: float = 0.25  # s, simulation step (the collision case uses 1 / time_step)
 
     def __post_init__(self):
