@@ -126,12 +126,15 @@ def test_pack_of_different_scenes_in_one_call():
     pack = ObstaclePack.from_sets([a, b])
     pos = np.zeros((3, 1, 2))
     pref = np.array([[[1.0, 0.0]], [[1.0, 0.0]], [[-1.0, 0.0]]])
-    new = orca_step(pos, np.zeros_like(pos), pref, 0.3, 1.0, obstacles=pack, obstacle_index=[0, 1, 1])
-    assert new[0, 0, 0] < 0.5  # wall ahead in scene a
+    params = OrcaParams(time_horizon_obst=1.0)
+    new = orca_step(pos, np.zeros_like(pos), pref, 0.3, 1.0, obstacles=pack, obstacle_index=[0, 1, 1], params=params)
+    # Wall face 0.75 m ahead, disc 0.3 m: at most (0.75 - 0.3) / 1 s towards it.
+    np.testing.assert_allclose(new[0, 0], [0.45, 0.0], atol=1e-12)
     np.testing.assert_allclose(new[1, 0], [1.0, 0.0], atol=1e-12)  # scene b's wall is behind
-    assert new[2, 0, 0] > -0.5  # and ahead when going left
+    np.testing.assert_allclose(new[2, 0], [-0.45, 0.0], atol=1e-12)  # and ahead when going left
     for k, s in enumerate([a, b, b]):
-        np.testing.assert_allclose(new[k], orca_step(pos[k], np.zeros((1, 2)), pref[k], 0.3, 1.0, obstacles=s))
+        np.testing.assert_allclose(new[k], orca_step(pos[k], np.zeros((1, 2)), pref[k], 0.3, 1.0, obstacles=s,
+                                                     params=params))
 
 
 def test_grid_conversion_orientation_and_shape():
