@@ -44,9 +44,11 @@ class SocialNavGymEnv(gym.Env):
         cfg = EnvConfig(**config).validate()
         self.sim = SocialNavSimulator(world or make_world(cfg), cfg)
         r = cfg.resolution
+        # No goal is farther than the diagonal of the largest navigation grid (metres).
+        far = max(float(np.hypot(*g.navigable.shape)) * g.cell for g in self.sim.world.navgrids)
         self.observation_space = spaces.Dict({
             "depth": spaces.Box(0.0, 1.0, (1, r, r), np.float32),
-            "pointgoal": spaces.Box(-np.inf, np.inf, (3,), np.float32),
+            "pointgoal": spaces.Box(np.array([0.0, -1.0, -1.0], np.float32), np.array([far, 1.0, 1.0], np.float32)),
             "prev_action": spaces.Discrete(NUM_ACTIONS + 1),
         })
         self.action_space = spaces.Discrete(NUM_ACTIONS)
@@ -60,16 +62,23 @@ class SocialNavGymEnv(gym.Env):
 
     def _info(self) -> dict:
         sim = self.sim
+        mask = sim.crowd.mask[0].copy()
         info = {"privileged": {
-            "human_pos_world": np.where(sim.crowd.mask[0, :, None], sim.crowd.positions[0], 0.0),
-            "human_mask": sim.crowd.mask[0].copy(),
+            "human_pos": np.where(mask[:, None], sim.to_robot_frame(sim.crowd.positions)[0], 0.0),
+            "human_pos_world": np.where(mask[:, None], sim.crowd.positions[0], 0.0),
+            "human_vel_world": np.where(mask[:, None], sim.crowd.velocities[0], 0.0),
+            "human_mask": mask,
+            "human_count": int(mask.sum()),
             "human_future": sim.human_futures_robot_frame()[0],
             "human_dist": sim.human_distances()[0],
             "robot_pose": sim.pose[0].copy(),
             "goal_world": sim.goal[0].copy(),
             "geodesic_to_goal": float(sim.geodesic[0]),
+            "dist_to_goal": float(np.linalg.norm(sim.goal[0] - sim.pose[0, :2])),
             "static_collision": bool(sim.static_collision[0]),
             "human_collision": bool(sim.human_collision[0]),
+            "success": bool(sim.success[0]),
+            "scene_index": int(sim.scene_index[0]),
             "episode_id": sim.world.episodes[sim.episode_index[0]].episode_id,
         }}
         if sim.done[0]:
@@ -91,3 +100,8 @@ class SocialNavGymEnv(gym.Env):
         reward = float(-cfg.pointnav_progress * sim.geodesic_delta[0] - cfg.pointnav_slack
                        + cfg.pointnav_success * sim.success[0])
         return self._obs(), reward, bool(sim.terminated[0]), bool(sim.truncated[0]), self._info()
+
+    def close(self) -> None:
+        """Stop the renderer's worker threads (and free a GL context)."""
+        self.sim.renderer.close()
+        super().close()
