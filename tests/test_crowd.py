@@ -182,3 +182,14 @@ def test_bad_input_raises_clear_errors():
         CrowdConfig(rest_range_s=(2.0, 1.0))
     with pytest.raises(FalconInputError, match="env ids"):
         Crowd(2, 6).reset([2], [grid], [obs], [np.zeros((0, 3, 2))], [np.zeros(0)], np.random.default_rng(0))
+
+
+def test_crowd_png_command(tmp_path):
+    from falcon.cli.data import main
+
+    out = tmp_path / "crowd.png"
+    assert main(["crowd-png", "--family", "home", "--seed", "0", "--steps", "12", "--out", str(out)]) == 0
+    data = out.read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temporary file left behind
+    assert main(["crowd-png", "--out", str(tmp_path / "crowd.jpg")]) == 2

@@ -18,6 +18,7 @@ from falcon.errors import FalconInputError
 SUBCOMMAND_MODULES: list[str] = [
     "falcon.cli.data_scenes",
     "falcon.cli.data_episodes",
+    "falcon.cli.data_crowd",
 ]
 
 
