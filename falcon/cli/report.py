@@ -20,6 +20,8 @@ from falcon.errors import FalconInputError
 # Modules that contribute subcommands, in the order they appear in --help.
 SUBCOMMAND_MODULES: list[str] = [
     "falcon.reporting.ablation",
+    "falcon.reporting.table",
+    "falcon.reporting.plots",
 ]
 
 

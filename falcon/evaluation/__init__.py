@@ -1,0 +1,1 @@
+"""Evaluation: run every episode of a split once, score it (SPEC §8), write and summarise the results."""
