@@ -58,7 +58,7 @@ def _python_loop_step(crowd: Crowd):
     for e in range(crowd.num_envs):
         pref = crowd.velocities[e]  # stand-in preference; the cost is the per-env call, not the plan
         orca_step(crowd.positions[e], crowd.velocities[e], pref, cfg.human_radius, crowd.speeds[e],
-                  crowd.mask[e], crowd._sets[e], cfg.orca, parallel=False)
+                  crowd.mask[e], crowd._pack, cfg.orca, obstacle_index=crowd._set_index[e:e + 1])
 
 
 def _rvo2_rate(scenes, pool, b, steps, rng):

@@ -12,8 +12,10 @@ velocity from the previous state; :func:`advance_positions` then applies
 ``p += v * dt``.
 
 Computation is float64 (RVO2 is float32); given the same state the results agree
-with RVO2 to float32 precision. The kernels are numba, parallel over batch
-elements, with per-batch obstacle sets (:class:`~falcon.envs.obstacles.ObstaclePack`).
+with RVO2 to float32 precision (except where an agent touches a wall or another
+agent to within float32 resolution, where the two take different, equally valid
+branches). The kernels are numba, optionally threaded over batch elements, with
+per-batch obstacle sets (:class:`~falcon.envs.obstacles.ObstaclePack`).
 """
 
 from __future__ import annotations
@@ -38,7 +40,9 @@ class OrcaParams:
     neighbor_dist: float = 5.0  # m, agents farther than this are ignored
     max_neighbors: int = 10  # nearest agents considered per agent
     time_horizon: float = 2.0  # s, horizon of the agent-agent velocity obstacles
-    time_horizon_obst: float = 0.5  # s, horizon of the agent-obstacle velocity obstacles (>= time_step)
+    # s, horizon of the agent-obstacle velocity obstacles; >= time_step keeps walls uncrossable. Short, because
+    # an agent heading at a wall d metres away may approach it at only (d - radius) / time_horizon_obst.
+    time_horizon_obst: float = 0.5
     time_step: float = 0.25  # s, simulation step (the collision case uses 1 / time_step)
 
     def __post_init__(self):
