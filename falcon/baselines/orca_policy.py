@@ -92,6 +92,8 @@ class OrcaPolicy(WaypointFollower):
 
     def robot_velocity(self, xy: np.ndarray) -> np.ndarray:
         """(B, 2) m/s: the last step's displacement over dt (0 at an episode start)."""
+        if self.last_xy.shape != xy.shape:  # no step seen yet for this batch
+            return np.zeros_like(xy)
         v = (xy - self.last_xy) / self.world.dt
         return np.where(np.isfinite(v), v, 0.0)
 

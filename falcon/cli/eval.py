@@ -152,7 +152,9 @@ def main(argv: list[str] | None = None) -> int:
     try:
         run(parse_overrides(argv), argv)
     except FalconInputError as err:
-        print(f"falcon-eval: error: {err}", file=sys.stderr)
+        # One line, even when the message quotes a multi-line library error (torch.load's).
+        print("falcon-eval: error: " + " ".join(line.strip() for line in str(err).splitlines() if line.strip()),
+              file=sys.stderr)
         return 2
     return 0
 

@@ -153,18 +153,21 @@ def plot_encounter_gallery(runs: list[RunScore], path: str | Path) -> Path:
         raise FalconInputError(f"no run here has {TRAJECTORIES_FILE}; evaluate with record=true for the gallery",
                                field="RESULTS")
     fig, axes = plt.subplots(len(chosen), len(KINDS), figsize=(4.5 * len(KINDS), 4.5 * len(chosen)), squeeze=False)
+    legend = False
     for row, (method, run) in zip(axes, chosen.items()):
         picks = pick_encounters(run)
         for ax, kind in zip(row, KINDS):
             if kind in picks:
                 _draw_episode(ax, *picks[kind])
+                if not legend:
+                    ax.legend(fontsize=7, loc="lower left")
+                    legend = True
             else:
                 ax.text(0.5, 0.5, f"no {KIND_TITLES[kind]} found", ha="center", va="center", transform=ax.transAxes)
                 ax.set_xticks([])
                 ax.set_yticks([])
             if kind == KINDS[0]:
                 ax.set_ylabel(f"{method}\n{block_title(run.dataset, run.split)}", fontsize=9)
-    axes[0, 0].legend(fontsize=7, loc="lower left")
     return _save(fig, path)
 
 
