@@ -5,4 +5,4 @@ beta_aux: 0.1  # β_aux in L_total = β_main·L_main + β_aux·L_aux (SPEC §6)
 hidden_size: 128  # LSTM / MLP width inside each head
 num_heads: 4  # attention heads inside each head (must divide hidden_size)
 num_sectors: 8  # sectors of the social compass (compass head only)
-loss_kwargs: {}  # per-head loss options, e.g. {risk: {risk_distance: 2.0}}
+loss_kwargs: {}  # per-head loss options; on the command line: +aux.loss_kwargs.risk.risk_distance=1.5

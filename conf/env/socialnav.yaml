@@ -21,4 +21,4 @@ episode_order: random  # random (training) | sequential (evaluation: each episod
 psc_distance: 1.0  # metres; PSC counts steps with every human at least this far
 renderer_threads: null  # depth ray-casting threads (null: all cores)
 renderer_backend: embree  # depth renderer: embree (pip-only ray casting) | gl (moderngl + EGL rasterisation, faster)
-extra: {}  # options of the dataset builder (sizes), see falcon/envs/datasets.py
+extra: {}  # dataset options (falcon/envs/datasets.py DatasetOptions); on the command line: +env.extra.num_scenes=4

@@ -1,4 +1,4 @@
 # Policy network (SPEC §5): a 3-conv CNN, hidden 64: fast CPU runs and tests.
 # Schema: falcon/trainer/config.py (ModelConfig); sizes: falcon/modules/variants.py.
 variant: tiny  # tiny | falcon_mini | falcon
-overrides: {}  # PolicyVariant fields to change, e.g. {hidden_size: 256}
+overrides: {}  # PolicyVariant fields to change; on the command line: +model.overrides.hidden_size=256

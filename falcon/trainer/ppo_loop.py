@@ -171,9 +171,10 @@ class PPOTrainer:
         self._close_collector()
         self.env.set_seed(segment_seed(self.cfg.seed, self.update))
         device = torch.device(self.cfg.trainer.device)
+        # the env steps on the CPU; with a GPU policy the collector moves each step's data there
+        devices = {} if device.type == "cpu" else {"policy_device": device, "storing_device": device, "env_device": "cpu"}
         self._collector = Collector(self.env, self.parts.collect_policy, frames_per_batch=self.frames_per_batch,
-                                    total_frames=-1, auto_register_policy_transforms=True, policy_device=device,
-                                    storing_device=device)
+                                    total_frames=-1, auto_register_policy_transforms=True, **devices)
         self._iterator = iter(self._collector)
         self._segment_update = self.update
         self.policy_clock.take()  # the collector's construction ran the policy once: not a collection step
