@@ -129,6 +129,40 @@ def test_same_seed_gives_identical_rollouts(tiny_world, tiny_data_dir):
     assert not (other[keys.EPISODE_INDEX] == a[keys.EPISODE_INDEX]).all()
 
 
+def test_episode_reward_totals_survive_partial_resets(tiny_world, tiny_data_dir):
+    env = make_env(tiny_config(tiny_data_dir, num_envs=8), world=tiny_world, seed=5)
+    td = env.rollout(40, break_when_any_done=False)
+    reward = td["next", keys.REWARD][..., 0].numpy().astype(np.float64)
+    total = td["next", keys.EPISODE_REWARD][..., 0].numpy()
+    done = td["next", "done"][..., 0].numpy()
+    assert done.any() and not done.all()
+    running = np.zeros(8)
+    for t in range(40):
+        running += reward[:, t]
+        np.testing.assert_allclose(total[:, t], running, atol=1e-4)
+        running[done[:, t]] = 0.0
+
+
+def test_geodesic_fields_evicted_from_the_pool_are_recomputed(tiny_world, tiny_data_dir, monkeypatch):
+    from falcon.envs import simulator
+
+    monkeypatch.setattr(simulator, "_FIELD_CACHE_SIZE", 1)  # 3 pool rows for 2 envs and 8 episodes
+    env = make_base_env(tiny_config(tiny_data_dir, num_envs=2), world=tiny_world, seed=0)
+    sim = env.sim
+    assert len(sim._field_pool) == 3
+    gen = np.random.default_rng(0)
+    seen = set()
+    for _ in range(12):
+        sim.reset(gen.random(2) < 0.7)
+        seen |= set(sim.episode_index.tolist())
+        sim.step(gen.integers(1, 4, size=2))
+        for i in range(2):
+            grid = env.navgrids[sim.scene_index[i]]
+            expected = grid.geodesic_distance(grid.geodesic_field(sim.goal[i]), sim.pose[i, :2])
+            assert sim.geodesic[i] == pytest.approx(expected, abs=1e-9)
+    assert len(seen) > 3  # more episodes than rows: fields were evicted and recomputed
+
+
 # --- observations ----------------------------------------------------------------------------
 def test_observations_match_privileged_state(tiny_world, tiny_data_dir):
     env = make_base_env(tiny_config(tiny_data_dir, num_envs=8, max_humans=6), world=tiny_world, seed=1)

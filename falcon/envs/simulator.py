@@ -77,7 +77,18 @@ class SocialNavSimulator:
             collision_distance=self.robot_cfg.radius + self.crowd.cfg.human_radius,
             robot_speed=self.robot_cfg.speed, dt=cfg.dt))
         self._floor_z = np.array([g.floor_z for g in world.navgrids])
-        self._fields: OrderedDict[int, np.ndarray] = OrderedDict()
+        # Geodesic fields, one per episode goal, live in the rows of one pool (an LRU cache of
+        # episodes -> rows): a step reads all B distances with one fancy index, and a reset
+        # only points a sub-environment at its episode's row. np.empty reserves the pool;
+        # only the cells fields are written to take memory.
+        shapes = np.array([g.navigable.shape for g in world.navgrids], dtype=np.int64).reshape(-1, 2)
+        self._grid_ny, self._grid_nx = shapes[:, 0], shapes[:, 1]
+        self._grid_origin = np.stack([np.asarray(g.origin, dtype=np.float64) for g in world.navgrids])
+        self._grid_cell = np.array([g.cell for g in world.navgrids], dtype=np.float64)
+        rows = min(len(world.episodes), max(_FIELD_CACHE_SIZE, b + 1))  # > B: a free row always exists
+        self._field_pool = np.empty((rows, int((shapes[:, 0] * shapes[:, 1]).max())))
+        self._field_rows: OrderedDict[int, int] = OrderedDict()  # episode index -> pool row, LRU order
+        self._env_row = np.full(b, -1, dtype=np.int64)  # pool row of each sub-environment's episode
         self._next_episode = 0
         # per-sub-environment state
         self.episode_index = np.zeros(b, dtype=np.int64)
@@ -94,6 +105,7 @@ class SocialNavSimulator:
         self.terminated = np.zeros(b, dtype=bool)
         self.truncated = np.zeros(b, dtype=bool)
         self.depth = np.ones((b, cfg.resolution, cfg.resolution), np.float32)
+        self._every = np.arange(b)
 
     # --- episodes ------------------------------------------------------------------
     def seed(self, seed: int) -> None:
@@ -109,24 +121,33 @@ class SocialNavSimulator:
             return idx
         return self.rng.integers(0, total, size=n)
 
-    def _field(self, episode: int) -> np.ndarray:
-        field = self._fields.get(episode)
-        if field is None:
-            grid = self.world.navgrids[self.world.episode_scene[episode]]
-            field = grid.geodesic_field(self.world.episodes[episode].goal)
-            self._fields[episode] = field
-            if len(self._fields) > _FIELD_CACHE_SIZE:
-                self._fields.popitem(last=False)
-        else:
-            self._fields.move_to_end(episode)
-        return field
+    def _field_row(self, episode: int) -> int:
+        """Pool row holding the geodesic field of ``episode``'s goal (computed on first use)."""
+        row = self._field_rows.get(episode)
+        if row is not None:
+            self._field_rows.move_to_end(episode)
+            return row
+        if len(self._field_rows) < len(self._field_pool):
+            row = len(self._field_rows)
+        else:  # evict the least recently used field that no sub-environment is running
+            busy = set(self._env_row.tolist())
+            victim = next(ep for ep, r in self._field_rows.items() if r not in busy)
+            row = self._field_rows.pop(victim)
+        grid = self.world.navgrids[self.world.episode_scene[episode]]
+        field = grid.geodesic_field(self.world.episodes[episode].goal)
+        self._field_pool[row, : field.size] = field.ravel()
+        self._field_rows[episode] = row
+        return row
 
     def _geodesic_now(self, envs: np.ndarray) -> np.ndarray:
-        out = np.empty(len(envs))
-        for k, i in enumerate(envs):
-            grid = self.world.navgrids[self.scene_index[i]]
-            out[k] = grid.geodesic_distance(self._field(self.episode_index[i]), self.pose[i, :2])
-        return out
+        """(len(envs),) geodesic distance (m) of each robot to its goal; inf off the grid (NavGrid's cell rule)."""
+        s = self.scene_index[envs]
+        nx, ny = self._grid_nx[s], self._grid_ny[s]
+        cell = np.floor((self.pose[envs, :2] - self._grid_origin[s]) / self._grid_cell[s, None]).astype(np.int64)
+        ix, iy = cell[:, 0], cell[:, 1]
+        inside = (ix >= 0) & (iy >= 0) & (ix < nx) & (iy < ny)
+        flat = np.where(inside, iy * nx + ix, 0)
+        return np.where(inside, self._field_pool[self._env_row[envs], flat], np.inf)
 
     # --- reset / step ----------------------------------------------------------------
     def reset(self, mask: np.ndarray | None = None) -> None:
@@ -150,6 +171,8 @@ class SocialNavSimulator:
         self.terminated[envs] = False
         self.truncated[envs] = False
         self.geodesic_delta[envs] = 0.0
+        for i, episode in zip(envs.tolist(), picked.tolist()):
+            self._env_row[i] = self._field_row(episode)
         self.geodesic[envs] = self._geodesic_now(envs)
         if self.cfg.humans:
             waypoints = [e.human_waypoints[: self.max_humans] for e in eps]
@@ -174,7 +197,7 @@ class SocialNavSimulator:
         hits = human_collisions(p0, self.pose[:, :2], q0, self.crowd.positions, self.crowd.mask,
                                 robot_radius=self.robot_cfg.radius, human_radius=self.crowd.cfg.human_radius)
         self.human_collision = hits.any(axis=-1)
-        every = np.arange(self.num_envs)
+        every = self._every
         new_geo = self._geodesic_now(every)
         self.geodesic_delta = new_geo - self.geodesic
         self.geodesic = new_geo

@@ -26,8 +26,9 @@ from falcon.envs.robot import NUM_ACTIONS
 from falcon.envs.simulator import SocialNavSimulator
 
 
-def _leaf(key):
-    return key[-1] if isinstance(key, tuple) else key
+def _f32(a: np.ndarray) -> torch.Tensor:
+    """A float32 tensor of its own (``np.array`` copies, so later simulator updates do not show through)."""
+    return torch.from_numpy(np.array(a, dtype=np.float32))
 
 
 class SocialNavEnv(EnvBase):
@@ -114,41 +115,40 @@ class SocialNavEnv(EnvBase):
 
     def _observation(self) -> TensorDict:
         sim = self.sim
-        col = lambda a, dtype=torch.float32: torch.as_tensor(np.asarray(a), dtype=dtype).unsqueeze(-1)  # noqa: E731
-        f = lambda a: torch.as_tensor(np.asarray(a), dtype=torch.float32)  # noqa: E731
         mask = sim.crowd.mask
+        c, s = np.cos(sim.pose[:, 2])[:, None], np.sin(sim.pose[:, 2])[:, None]
         pos_w = np.where(mask[..., None], sim.crowd.positions, 0.0)
         vel_w = np.where(mask[..., None], sim.crowd.velocities, 0.0)
-        c, s = np.cos(sim.pose[:, 2])[:, None], np.sin(sim.pose[:, 2])[:, None]
-        vel_r = np.stack([c * vel_w[..., 0] + s * vel_w[..., 1], -s * vel_w[..., 0] + c * vel_w[..., 1]], axis=-1)
-        pos_r = np.where(mask[..., None], sim.to_robot_frame(sim.crowd.positions), 0.0)
-        dist = sim.human_distances()
+        rel = pos_w - sim.pose[:, None, :2]
+        pos_r = np.where(mask[..., None], np.stack([c * rel[..., 0] + s * rel[..., 1],
+                                                    c * rel[..., 1] - s * rel[..., 0]], axis=-1), 0.0)
+        vel_r = np.stack([c * vel_w[..., 0] + s * vel_w[..., 1], c * vel_w[..., 1] - s * vel_w[..., 0]], axis=-1)
         privileged = {
-            "human_pos": f(pos_r),
-            "human_vel": f(vel_r),
-            "human_future": f(sim.human_futures_robot_frame()),
+            "human_pos": _f32(pos_r),
+            "human_vel": _f32(vel_r),
+            "human_future": _f32(sim.human_futures_robot_frame()),
             "human_mask": torch.from_numpy(mask.copy()),
-            "human_count": col(mask.sum(-1), torch.int64),
-            "human_dist": f(dist),
-            "human_pos_world": f(pos_w),
-            "human_vel_world": f(vel_w),
-            "geodesic_to_goal": col(sim.geodesic),
-            "geodesic_delta": col(sim.geodesic_delta),
-            "dist_to_goal": col(np.linalg.norm(sim.goal - sim.pose[:, :2], axis=-1)),
-            "static_collision": col(sim.static_collision, torch.bool),
-            "human_collision": col(sim.human_collision, torch.bool),
-            "success": col(sim.success, torch.bool),
-            "robot_pose": f(sim.pose),
-            "goal_world": f(sim.goal),
-            "scene_index": col(sim.scene_index, torch.int64),
-            "episode_index": col(sim.episode_index, torch.int64),
+            "human_count": torch.from_numpy(mask.sum(-1, dtype=np.int64)[:, None]),
+            "human_dist": _f32(sim.human_distances()),
+            "human_pos_world": _f32(pos_w),
+            "human_vel_world": _f32(vel_w),
+            "geodesic_to_goal": _f32(sim.geodesic[:, None]),
+            "geodesic_delta": _f32(sim.geodesic_delta[:, None]),
+            "dist_to_goal": _f32(np.linalg.norm(sim.goal - sim.pose[:, :2], axis=-1)[:, None]),
+            "static_collision": torch.from_numpy(sim.static_collision[:, None].copy()),
+            "human_collision": torch.from_numpy(sim.human_collision[:, None].copy()),
+            "success": torch.from_numpy(sim.success[:, None].copy()),
+            "robot_pose": _f32(sim.pose),
+            "goal_world": _f32(sim.goal),
+            "scene_index": torch.from_numpy(sim.scene_index[:, None].copy()),
+            "episode_index": torch.from_numpy(sim.episode_index[:, None].copy()),
         }
-        metrics = {k: col(v, torch.int64 if k == "episode_index" else torch.float32)
+        metrics = {k: torch.from_numpy(np.array(v, np.int64 if k == "episode_index" else np.float32)[:, None])
                    for k, v in sim.episode_metrics().items()}
         return TensorDict(
             {
-                keys.DEPTH: torch.from_numpy(sim.depth.copy()).unsqueeze(1),
-                keys.POINTGOAL: f(sim.pointgoal()),
+                keys.DEPTH: torch.from_numpy(sim.depth[:, None].copy()),
+                keys.POINTGOAL: _f32(sim.pointgoal()),
                 keys.PREV_ACTION: torch.from_numpy(sim.prev_action.copy()),
                 keys.PRIVILEGED: privileged,
                 keys.EPISODE_METRICS: metrics,
