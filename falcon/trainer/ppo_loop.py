@@ -148,6 +148,7 @@ class PPOTrainer:
         self._collector: Collector | None = None
         self._iterator = None
         self._segment_update: int | None = None
+        self._stop_requested = False
 
     # --- setup helpers ----------------------------------------------------------------
     def _resume_path(self) -> Path | None:
@@ -249,6 +250,10 @@ class PPOTrainer:
                              meta=meta)
         self.checkpoints.prune()
 
+    def request_stop(self) -> None:
+        """Ends :meth:`train` after the current update, as if ``total_frames`` were reached (e.g. from a callback)."""
+        self._stop_requested = True
+
     def train(self) -> dict:
         """Trains until ``trainer.total_frames``; returns the summary (also written to ``summary.json``)."""
         from falcon.trainer.validation import final_summary
@@ -260,7 +265,7 @@ class PPOTrainer:
         bar = tqdm(total=total, initial=min(self.frames, total), unit="frame", unit_scale=True, dynamic_ncols=True,
                    disable=not cfg.logger.progress_bar, desc=cfg.name)
         try:
-            while self.frames < total:
+            while self.frames < total and not self._stop_requested:
                 scalars = self.train_step()
                 if self.update % cfg.logger.log_every == 0:
                     self.logger.log(scalars, update=self.update, frames=self.frames)

@@ -1,0 +1,116 @@
+"""End-to-end PPO training throughput (frames/s) and where the time goes.
+
+The Falcon configuration (SPM heads, SocialNav reward) on the real env with
+B = 16 sub-envs and 6 humans per episode, for ``tiny`` and ``falcon_mini`` at
+64² and 128² and ``falcon`` at 128². Each update is timed in four parts:
+env stepping, the policy forward during collection, GAE and the PPO update
+(2 epochs x 2 minibatches of whole sequences). The baseline measured in the
+same run is the env alone stepped with random actions: the ceiling that
+training could reach if learning were free. Target (issue 6): ``falcon_mini``
+at 64² >= 300 frames/s on this machine.
+"""
+
+from __future__ import annotations
+
+import statistics
+import tempfile
+import time
+
+import torch
+
+from benchmarks.common import table
+
+NUM_ENVS = 16
+HUMANS = 6
+#: (variant, depth side, torch intra-op threads); the 2-thread row shows the contention with the renderer's threads
+CASES = (("tiny", 64, 1), ("falcon_mini", 64, 1), ("falcon_mini", 64, 2), ("tiny", 128, 1), ("falcon_mini", 128, 1),
+         ("falcon", 128, 1))
+QUICK_CASES = (("tiny", 64, 1), ("falcon_mini", 64, 1))
+TARGET = ("falcon_mini", 64, 300.0)
+
+
+def _env_cfg(resolution: int):
+    from falcon.envs.config import EnvConfig
+
+    bins = {"edges_m2": [], "counts": [[HUMANS, HUMANS]], "max_humans": HUMANS}  # every episode: 6 humans
+    return EnvConfig(num_envs=NUM_ENVS, resolution=resolution, humans=True, max_humans=HUMANS,
+                     extra={"num_scenes": 2, "episodes_per_scene": 20, "sampler": {"population": bins}})
+
+
+def _train_cfg(variant: str, resolution: int, rollout: int, updates: int, threads: int | None = 1):
+    from falcon.trainer.config import TrainConfig
+
+    cfg = TrainConfig(name=f"bench_{variant}_{resolution}")
+    cfg.env = _env_cfg(resolution)
+    cfg.model.variant = variant
+    cfg.aux.heads = ["count", "position", "trajectory"]
+    cfg.trainer.rollout_length = rollout
+    cfg.trainer.total_frames = NUM_ENVS * rollout * updates
+    cfg.trainer.checkpoint_every = 10_000
+    cfg.trainer.num_threads = threads
+    cfg.trainer.validation.episodes = 0
+    cfg.logger.progress_bar = False
+    return cfg
+
+
+def env_only_fps(resolution: int, steps: int, repeats: int = 3) -> float:
+    """Frames/s of the training env alone with random actions (the baseline): median of ``repeats`` blocks."""
+    from falcon.envs.make_env import make_env
+
+    env = make_env(_env_cfg(resolution), None, seed=0)
+    td = env.reset()
+    for _ in range(40):  # warm-up: numba compilation, the env's per-episode goal-field cache
+        _, td = env.step_and_maybe_reset(env.rand_action(td))
+    rates = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            _, td = env.step_and_maybe_reset(env.rand_action(td))
+        rates.append(steps * NUM_ENVS / (time.perf_counter() - t0))
+    env.close()
+    return statistics.median(rates)
+
+
+def training_breakdown(variant: str, resolution: int, rollout: int, updates: int, threads: int) -> dict[str, float]:
+    """Median per-update frames/s and time split over ``updates`` updates after one warm-up update."""
+    from falcon.trainer.ppo_loop import PPOTrainer
+
+    with tempfile.TemporaryDirectory() as run_dir:
+        trainer = PPOTrainer(_train_cfg(variant, resolution, rollout, updates + 1, threads), run_dir)
+        trainer.train_step()  # warm-up: first collector, allocator, lazy inits
+        rows = [trainer.train_step() for _ in range(updates)]
+        trainer._close_collector()
+        trainer.logger.close()
+    keys = ("time/env_s", "time/policy_forward_s", "time/gae_s", "time/update_s", "fps/total")
+    return {k: statistics.median(r[k] for r in rows) for k in keys}
+
+
+def run(quick: bool) -> str:
+    cases = QUICK_CASES if quick else CASES
+    rollout, updates, env_steps = (16, 2, 20) if quick else (128, 3, 128)
+    torch.set_num_threads(1)
+    baseline = {res: env_only_fps(res, env_steps) for res in sorted({c[1] for c in cases})}
+    rows, target_fps = [], None
+    for variant, res, threads in cases:
+        b = training_breakdown(variant, res, rollout, updates, threads)
+        parts = [b["time/env_s"], b["time/policy_forward_s"], b["time/gae_s"], b["time/update_s"]]
+        total = sum(parts)
+        rows.append([variant, f"{res}²", threads, f"{b['fps/total']:.0f}", f"{baseline[res]:.0f}"]
+                    + [f"{p:.2f} ({100 * p / total:.0f}%)" for p in parts])
+        if (variant, res) == TARGET[:2]:
+            target_fps = max(target_fps or 0.0, b["fps/total"])
+    head = ["variant", "depth", "torch threads", "train frames/s", "env-only frames/s (baseline)", "env s", "policy fwd s", "GAE s",
+            "update s"]
+    lines = [
+        "## Training throughput (end-to-end PPO)",
+        "",
+        f"Falcon config (3 SPM heads, SocialNav reward), B = {NUM_ENVS}, {HUMANS} humans per episode, "
+        f"rollout {rollout} steps, 2 epochs x 2 minibatches; medians over {updates} updates after a warm-up. "
+        "Seconds are per update; the baseline is the env alone with random actions.",
+        "",
+        table(head, rows),
+    ]
+    if target_fps is not None:
+        verdict = "meets" if target_fps >= TARGET[2] else "misses"
+        lines += ["", f"Target: falcon_mini at 64² >= {TARGET[2]:.0f} frames/s; measured {target_fps:.0f} ({verdict})."]
+    return "\n".join(lines)
