@@ -97,3 +97,13 @@ def test_bad_config_fails_before_any_work(tmp_path, section, key, value, match):
     setattr(getattr(cfg, section), key, value)
     with pytest.raises(FalconInputError, match=match):
         PPOTrainer(cfg, tmp_path, env_factory=_never)
+
+
+def test_request_stop_ends_after_the_current_update(tmp_path):
+    def stop_at_second(batch, info):
+        if info["update"] == 1:
+            info["trainer"].request_stop()
+
+    summary = PPOTrainer(tiny_config("stop", updates=5), tmp_path, env_factory=make_fake_env,
+                         callbacks=[stop_at_second]).train()
+    assert summary["updates"] == 2 and (tmp_path / "checkpoints" / "policy_final.pt").is_file()

@@ -37,6 +37,13 @@ class RandomPolicy:
         return td.set(keys.ACTION, self.action_spec.rand())
 
 
+def _on_device(policy, device: torch.device):
+    def run(td: TensorDictBase) -> TensorDictBase:
+        return policy(td.to(device)).to("cpu")
+
+    return run
+
+
 @torch.no_grad()
 def score_policy(env: EnvBase, policy, episodes: int, *, deterministic: bool = False, max_steps: int = 100_000,
                  progress: bool = False, desc: str = "validation") -> dict[str, float]:
@@ -89,10 +96,13 @@ def validate(trainer) -> dict[str, dict[str, float]]:
     policies = {"policy": trainer.net.policy}
     if v.random_baseline:
         policies["random"] = None
+    device = torch.device(cfg.trainer.device)
     for name, policy in policies.items():
         env = with_policy_transforms(build_env(env_cfg, cfg.reward, cfg.seed, trainer.env_factory), trainer.net)
         if policy is None:
             policy = RandomPolicy(env.action_spec)
+        elif device.type != "cpu":  # the env steps on the CPU, the network lives on the GPU
+            policy = _on_device(policy, device)
         was_training = trainer.net.network.training
         trainer.net.network.eval()
         try:
