@@ -240,11 +240,13 @@ class PPOTrainer:
         return scalars
 
     def save_checkpoint(self, final: bool = False) -> None:
-        """Policy-only and full checkpoints of the current update (atomic)."""
+        """Policy-only and full checkpoints of the current update (atomic); ``final`` adds ``policy_final.pt``."""
         meta = {"name": self.cfg.name, "seed": self.cfg.seed, **self._counters()}
-        save_policy_checkpoint(self.checkpoints.policy_path("final" if final else self.update), self.net, meta)
         if final:
-            save_policy_checkpoint(self.checkpoints.policy_path(self.update), self.net, meta)
+            save_policy_checkpoint(self.checkpoints.policy_path("final"), self.net, meta)
+            if self.checkpoints.full_path(self.update).exists():  # this update's checkpoint was just written
+                return
+        save_policy_checkpoint(self.checkpoints.policy_path(self.update), self.net, meta)
         save_full_checkpoint(self.checkpoints.full_path(self.update), net=self.net, aux_heads=self.aux_heads,
                              optimizer=self.optimizer, counters=self._counters(), config=config_summary(self.cfg),
                              meta=meta)
