@@ -61,8 +61,7 @@ class WaypointFollower(OraclePolicy):
 
     def _resize(self, n: int) -> None:
         super()._resize(n)
-        if hasattr(self, "planner"):
-            self.planner.reset(n=n)
+        self.planner.reset(n=n)
         self.last_xy = np.full((n, 2), np.nan)
         self.last_action = np.full(n, -1, dtype=np.int64)
 

@@ -21,6 +21,7 @@ the goal (geodesic distance below the success distance), as A*.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -41,9 +42,11 @@ class OrcaPolicyConfig:
     robot_radius: float = 0.25  # m, the robot as an ORCA agent (SPEC §1 disc)
     max_speed: float = 1.0  # m/s, the robot's ORCA max speed (forward step / dt)
     human_radius: float | None = None  # m, humans as ORCA agents (None: the env's human radius, 0.3)
-    safety_margin: float = 0.1  # m added to the human radius (the humans do not reciprocate)
+    safety_margin: float = 0.25  # m added to the human radius (the humans do not reciprocate)
     wait_speed_fraction: float = 0.3  # below this share of max speed, ORCA's velocity means "wait": turn in place
-    orca: OrcaParams = field(default_factory=OrcaParams)  # neighbours and horizons (time_step = env dt)
+    # Neighbours and horizons (time_step = env dt). A 4 s agent horizon (RVO2's examples use 2-10 s):
+    # turning in place takes 10 degrees a step, so the robot must start giving way early.
+    orca: OrcaParams = field(default_factory=lambda: OrcaParams(time_horizon=4.0))
     follower: AStarConfig = field(default_factory=AStarConfig)  # waypoints, heading tolerance, replanning
 
     def __post_init__(self) -> None:
@@ -76,7 +79,7 @@ class OrcaPolicy(WaypointFollower):
         super().__init__(world, cfg.follower)
         self.orca_cfg = cfg
         self.human_radius = (cfg.human_radius if cfg.human_radius is not None else world.human_radius) + cfg.safety_margin
-        self.params = OrcaParams(**{**cfg.orca.__dict__, "time_step": world.dt})
+        self.params = dataclasses.replace(cfg.orca, time_step=world.dt)
         sets = world.obstacle_sets or []
         self.pack = ObstaclePack.from_sets(sets) if sets else None
 

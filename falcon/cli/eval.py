@@ -31,6 +31,8 @@ from falcon.errors import FalconInputError
 
 log = logging.getLogger("falcon.eval")
 
+BASELINE_RESOLUTION = 8  # pixels: depth rendered for the oracle baselines, which do not read it
+
 
 @dataclass
 class EvalCliConfig:
@@ -47,6 +49,7 @@ class EvalCliConfig:
     record: bool = False  # also write trajectories.npz (robot and human tracks) for the encounter gallery
     progress: bool = True  # show a progress bar
     env: dict[str, Any] = field(default_factory=dict)  # other EnvConfig fields, e.g. env.resolution=64 env.humans=false
+    # (default resolution: the checkpoint's training one where found; 8 px for astar/orca, which ignore depth)
 
 
 USAGE = (
@@ -112,6 +115,9 @@ def run(cfg: EvalCliConfig, argv: list[str] | None = None) -> dict:
     check_policy_spec(cfg.policy)
     if cfg.num_envs < 1:
         raise FalconInputError(f"must be >= 1, got {cfg.num_envs}", path="falcon-eval", field="num_envs")
+    if is_baseline(cfg.policy) and "resolution" not in cfg.env:
+        # The oracle baselines never read the depth image: render the smallest one (metrics do not depend on it).
+        cfg.env = {**cfg.env, "resolution": BASELINE_RESOLUTION}
     if not is_baseline(cfg.policy) and "resolution" not in cfg.env:
         hints = checkpoint_env_hints(cfg.policy)
         if "resolution" in hints:
