@@ -24,4 +24,3 @@ validation:
   humans: null  # null: as env.humans; false scores human-free episodes
   deterministic: false  # true: greedy actions; false: sampled, as in training
   random_baseline: true  # also score a uniformly random policy on the same episodes
-  max_steps: 100000  # safety cap on validation steps per sub-env

@@ -53,7 +53,6 @@ class ValidationConfig:
     humans: bool | None = None  # None: as env.humans; false scores human-free episodes
     deterministic: bool = False  # true: greedy (argmax) actions; false: sampled, as in training
     random_baseline: bool = True  # also score a uniformly random policy on the same episodes
-    max_steps: int = 100_000  # safety cap on validation env steps (per sub-env), to end a stuck run
 
 
 @dataclass
@@ -194,7 +193,6 @@ def validate_config(cfg: TrainConfig) -> TrainConfig:
     if not isinstance(v.episodes, int) or v.episodes < 0:
         raise _bad("trainer.validation.episodes", v.episodes, "an integer >= 0 (0 = skip)")
     _positive_int("trainer.validation.num_envs", v.num_envs)
-    _positive_int("trainer.validation.max_steps", v.max_steps)
     if cfg.logger.backend not in LOGGER_BACKENDS:
         raise _bad("logger.backend", cfg.logger.backend, " | ".join(LOGGER_BACKENDS))
     package = LOGGER_BACKENDS[cfg.logger.backend]

@@ -1,8 +1,8 @@
 """End-of-training scoring on held-out episodes, and the run summary.
 
-:func:`score_policy` runs a policy on a batched env until a given number of
-episodes has finished and averages their SPEC §8 metrics (read from
-``keys.EPISODE_METRICS`` at ``done``). The trainer scores its policy and, for
+:func:`score_policy` runs a policy over the first episodes of a split, each
+once (:func:`falcon.evaluation.runner.evaluate`), and averages their SPEC §8
+metrics. The trainer scores its policy and, for
 comparison, a uniformly random policy on the same validation episodes (the
 quickstart's "it learned" check), then writes ``summary.json``.
 """
@@ -16,8 +16,6 @@ import numpy as np
 import torch
 from tensordict import TensorDictBase
 from torchrl.envs import EnvBase
-from torchrl.envs.utils import ExplorationType, set_exploration_type
-from tqdm.auto import tqdm
 
 from falcon import keys
 
@@ -44,41 +42,25 @@ def _on_device(policy, device: torch.device):
     return run
 
 
-@torch.no_grad()
-def score_policy(env: EnvBase, policy, episodes: int, *, deterministic: bool = False, max_steps: int = 100_000,
-                 progress: bool = False, desc: str = "validation") -> dict[str, float]:
-    """Means of the episode metrics over the first ``episodes`` episodes that finish.
+def score_policy(env: EnvBase, policy, episodes: int, *, deterministic: bool = False, progress: bool = False,
+                 desc: str = "validation") -> dict[str, float]:
+    """Means of the SPEC §8 metrics over the first ``episodes`` episodes of ``env``, each run once.
 
-    Episodes are counted as they end on any sub-env; with the env's
-    ``episode_order=sequential`` every episode is served once, in order.
-    Returns the means of each metric plus ``episodes`` (how many were scored)
-    and ``steps`` (env steps taken per sub-env).
+    ``env`` must hand out its episodes in order (``episode_order=sequential``);
+    the run is :func:`falcon.evaluation.runner.evaluate`. Asking for more
+    episodes than the split holds scores them all. Returns each metric's mean
+    plus ``episodes`` (how many were scored).
     """
-    rows: dict[str, list[np.ndarray]] = {}
-    finished = 0
-    td = env.reset()
-    bar = tqdm(total=episodes, unit="episode", disable=not progress, desc=desc)
-    exploration = ExplorationType.DETERMINISTIC if deterministic else ExplorationType.RANDOM
-    step = 0
-    with set_exploration_type(exploration):
-        for step in range(1, max_steps + 1):
-            td = policy(td)
-            td_step, td = env.step_and_maybe_reset(td)
-            done = td_step.get(("next", "done")).reshape(-1)
-            if done.any():
-                metrics = td_step.get(("next", keys.EPISODE_METRICS))[done]
-                for name in metrics.keys():
-                    rows.setdefault(name, []).append(metrics.get(name).reshape(-1).double().cpu().numpy())
-                finished += int(done.sum())
-                bar.update(min(finished, episodes) - bar.n)
-            if finished >= episodes:
-                break
-    bar.close()
-    if finished < episodes:
-        log.warning("%s: only %d of %d episodes finished within %d steps", desc, finished, episodes, max_steps)
-    out = {name: float(np.concatenate(values)[:episodes].mean()) for name, values in rows.items() if name != "episode_index"}
-    out["episodes"] = float(min(finished, episodes))
-    out["steps"] = float(step)
+    from falcon.evaluation.runner import base_env_of, evaluate
+
+    listed = getattr(base_env_of(env), "episodes", None)
+    if listed is not None and episodes > len(listed):
+        log.warning("%s: the split holds %d episodes (< %d asked): scoring them all", desc, len(listed), episodes)
+        episodes = len(listed)
+    records = evaluate(env, policy, episodes, record=False, progress=progress, deterministic=deterministic).records
+    names = [n for n in keys.METRIC_NAMES if n != "episode_index" and records and n in records[0]]
+    out = {name: float(np.mean([r[name] for r in records])) for name in names}
+    out["episodes"] = float(len(records))
     return out
 
 
@@ -106,7 +88,7 @@ def validate(trainer) -> dict[str, dict[str, float]]:
         was_training = trainer.net.network.training
         trainer.net.network.eval()
         try:
-            results[name] = score_policy(env, policy, v.episodes, deterministic=v.deterministic, max_steps=v.max_steps,
+            results[name] = score_policy(env, policy, v.episodes, deterministic=v.deterministic,
                                          progress=cfg.logger.progress_bar, desc=f"val {name}")
         finally:
             trainer.net.network.train(was_training)
