@@ -19,6 +19,7 @@ SUBCOMMAND_MODULES: list[str] = [
     "falcon.cli.data_scenes",
     "falcon.cli.data_episodes",
     "falcon.cli.data_crowd",
+    "falcon.cli.data_render",
 ]
 
 
