@@ -23,7 +23,7 @@ from falcon.envs.config import EnvConfig
 from falcon.envs.episodes import Episode
 from falcon.envs.make_env import NAVGRID_CELL, make_world
 from falcon.envs.navgrid import build_navgrid
-from falcon.envs.obstacles import ObstacleSet, obstacles_from_grid
+from falcon.envs.obstacles import ObstacleSet, obstacles_for_navgrid
 from falcon.envs.procedural import boxes_mesh
 from falcon.envs.scene import Scene
 from falcon.envs.simulator import SimWorld
@@ -87,7 +87,7 @@ def room_world(episodes, size=(8.0, 6.0)) -> SimWorld:
     if key not in _ROOMS:
         scene = room_scene(size)
         grid = build_navgrid(scene, cell=NAVGRID_CELL, robot_radius=0.25)
-        _ROOMS[key] = (scene, grid, ObstacleSet.from_polygons(obstacles_from_grid(grid.free, grid.origin, grid.cell)))
+        _ROOMS[key] = (scene, grid, ObstacleSet.from_polygons(obstacles_for_navgrid(grid)))
     scene, grid, obstacles = _ROOMS[key]
     return SimWorld.build([ROOM_ID], [scene], [grid], [obstacles], list(episodes))
 
