@@ -71,7 +71,10 @@ def test_each_experiment_composes_validates_and_instantiates(experiment):
     composed = _compose(f"experiment={experiment}")
     cfg = validate_config(to_train_config(OmegaConf.masked_copy(composed, [k for k in composed if k != "hydra"])))
     assert cfg.name == experiment.replace("/", "_")
-    assert composed.hydra.run.dir == f"outputs/{cfg.name}/seed0"
+    if experiment == "quickstart":  # a fresh timestamped folder per run, so the README command can be rerun
+        assert composed.hydra.run.dir.startswith("outputs/quickstart/")
+    else:  # one folder per (experiment, seed), so resume=true finds it again
+        assert composed.hydra.run.dir == f"outputs/{cfg.name}/seed0"
     _instantiate(cfg)
     if experiment.startswith("ablation/"):
         assert cfg.env.humans

@@ -8,7 +8,7 @@ defaults:
   - override /reward: pointnav
   - override /aux: none
 
-name: quickstart  # names the run dir (outputs/quickstart/seed0)
+name: quickstart  # names the run (its folder: outputs/quickstart/<date_time>)
 env:
   humans: false  # PointNav: no humans
   num_envs: 8  # sub-environments
@@ -28,3 +28,6 @@ trainer:
     episodes: 40  # human-free validation episodes for the policy and the random baseline
     num_envs: 8  # sub-environments of the validation env
     humans: false  # score on human-free episodes
+hydra:
+  run:
+    dir: outputs/quickstart/${now:%Y-%m-%d_%H-%M-%S}  # a fresh folder per run, so the README command can be run again
