@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import collections
+import functools
 import math
 import os
 import resource
@@ -102,15 +103,21 @@ class EnvRunner:
 class Ceiling:
     """The env's camera rays cast straight into embree (one scene per mesh), over ``THREADS`` threads."""
 
-    def __init__(self, world, resolution: int, views, camera_height: float, pool: ThreadPoolExecutor):
-        self.pool, self.n = pool, resolution
+    def __init__(self, world, resolution: int, views, renderer, pool: ThreadPoolExecutor):
+        self.pool, self.n, self.max_depth = pool, resolution, renderer.max_depth
         self.scenes = []
         for scene in world.scenes:
             s = rtcore_scene.EmbreeScene(robust=False)
             mesh_construction.TriangleMesh(s, np.ascontiguousarray(scene.mesh.triangles, dtype=np.float32))
             self.scenes.append(s)
-        self.batches = [self._batch(*view, camera_height) for view in views]
+        self.batches = [self._batch(*view, renderer.camera_height) for view in views]
         self.k = 0
+        # A fair race: the ceiling's rays give the renderer's image (humans aside).
+        scene_index, poses, floor_z = views[0]
+        direct = np.concatenate([scene.run(o, d, self.max_depth, "DISTANCE") for part in self.batches[0]
+                                 for scene, o, d in part])
+        plain = renderer.render(scene_index, poses, floor_z, None, None).reshape(-1)
+        assert np.allclose(plain, np.minimum(direct, self.max_depth) / self.max_depth, atol=1e-5), "rays disagree"
 
     def _batch(self, scene_index, poses, floor_z, camera_height):
         """Per thread: [(scene, origins, directions)] over contiguous rays, cut where the scene changes."""
@@ -135,7 +142,7 @@ class Ceiling:
 
     def _cast(self, calls) -> None:
         for scene, o, d in calls:
-            scene.run(o, d, 10.0, "DISTANCE")
+            scene.run(o, d, self.max_depth, "DISTANCE")
 
     def run(self, batches: int) -> float:
         """Seconds for ``batches`` batches of B images."""
@@ -271,14 +278,14 @@ def run(quick: bool) -> str:
     for n in RESOLUTIONS:
         runner = EnvRunner(world, n)
         runner.run(chunk, record=True)  # warm-up; its poses are the ceiling's views
-        ceiling = Ceiling(world, n, runner.views, runner.sim.renderer.camera_height, pool)
-        fns = [lambda: ceiling.run(chunk)]
-        fns += [lambda low=low: runner.run(chunk, low) for low in POLICIES.values()]
+        ceiling = Ceiling(world, n, runner.views, runner.sim.renderer, pool)
+        fns = [functools.partial(ceiling.run, chunk)]
+        fns += [functools.partial(runner.run, chunk, low) for low in POLICIES.values()]
         gl_runner = None
         if with_gl:
             gl_runner = EnvRunner(world, n, backend="gl")
             gl_runner.run(5)
-            fns.append(lambda: gl_runner.run(chunk, 0))
+            fns.append(functools.partial(gl_runner.run, chunk, 0))
         times = _alternate(fns, rounds)
         t_ceiling = times[0]
         row = [f"{n}²", f"{chunk * BATCH / t_ceiling:,.0f}"]

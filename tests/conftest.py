@@ -6,6 +6,9 @@ from pathlib import Path
 
 import pytest
 
+# tiny_world / tiny_data_dir (a session-wide tiny dataset) and the hand-made rooms, for env tests.
+pytest_plugins = ["env_fixtures"]
+
 REPO = Path(__file__).resolve().parents[1]
 SHARED_SCENES = REPO.parent / "shared" / "scenes"
 

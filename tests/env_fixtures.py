@@ -10,8 +10,9 @@
   straight run to a goal, a human walking at the robot, a human standing in
   front of the camera.
 
-Use from a test module with ``from env_fixtures import tiny_world  # noqa: F401``
-(pytest finds fixtures imported into the module).
+``tests/conftest.py`` loads this module as a pytest plugin, so its fixtures are
+available to every test; import the helpers (``tiny_config``, ``room_world``,
+``episode``, ``room_config``) from it.
 """
 
 from __future__ import annotations
@@ -37,8 +38,8 @@ WALL_THICKNESS = 0.2  # m
 
 def tiny_config(data_dir, **overrides) -> EnvConfig:
     """An :class:`EnvConfig` of the tiny world: 16² depth, one renderer thread, 1 env unless overridden."""
-    values = dict(dataset="social-proc-home", split="val", data_dir=str(data_dir), extra=dict(TINY_EXTRA),
-                  num_envs=1, resolution=16, renderer_threads=1)
+    values = {"dataset": "social-proc-home", "split": "val", "data_dir": str(data_dir), "extra": dict(TINY_EXTRA),
+              "num_envs": 1, "resolution": 16, "renderer_threads": 1}
     values.update(overrides)
     return EnvConfig(**values).validate()
 
@@ -94,6 +95,6 @@ def room_world(episodes, size=(8.0, 6.0)) -> SimWorld:
 
 def room_config(**overrides) -> EnvConfig:
     """Config for a :func:`room_world` env (the dataset fields are unused when ``world=`` is given)."""
-    values = dict(num_envs=1, resolution=16, renderer_threads=1, episode_order="sequential")
+    values = {"num_envs": 1, "resolution": 16, "renderer_threads": 1, "episode_order": "sequential"}
     values.update(overrides)
     return EnvConfig(**values).validate()

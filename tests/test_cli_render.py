@@ -4,11 +4,16 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from env_fixtures import TINY_EXTRA, tiny_config
 from PIL import Image
 
-from env_fixtures import TINY_EXTRA, tiny_config, tiny_data_dir, tiny_world  # noqa: F401
 from falcon.cli.data import main
-from falcon.cli.data_render import draw_episode, frame_steps, one_episode_world, record_episode
+from falcon.cli.data_render import (
+    draw_episode,
+    frame_steps,
+    one_episode_world,
+    record_episode,
+)
 from falcon.envs.make_env import make_env
 
 

@@ -7,10 +7,10 @@ import warnings
 import gymnasium
 import numpy as np
 import pytest
+from env_fixtures import TINY_EXTRA
 from gymnasium.utils.env_checker import check_env
 
 import falcon.envs  # noqa: F401  (registers falcon/SocialNav-v0)
-from env_fixtures import TINY_EXTRA, tiny_data_dir, tiny_world  # noqa: F401
 from falcon.envs.gym_env import ENV_ID, SocialNavGymEnv
 from falcon.envs.robot import STOP, TURN_LEFT
 from falcon.errors import FalconInputError

@@ -12,10 +12,9 @@ import math
 import numpy as np
 import pytest
 import torch
-from tensordict import TensorDict
+from env_fixtures import episode, room_config, room_world, tiny_config
 from torchrl.envs.utils import check_env_specs
 
-from env_fixtures import episode, room_config, room_world, tiny_config, tiny_data_dir, tiny_world  # noqa: F401
 from falcon import keys
 from falcon.envs.make_env import make_base_env, make_env
 from falcon.envs.robot import FORWARD, STOP, TURN_LEFT, TURN_RIGHT

@@ -29,9 +29,9 @@ import torch
 from torchrl.envs.utils import step_mdp
 
 from falcon import keys
+from falcon.atomic import write_bytes
 from falcon.cli.data_scenes import _non_negative_int, _positive_int
 from falcon.envs.config import DATASETS, EnvConfig
-from falcon.envs.episodes import write_atomic
 from falcon.envs.make_env import make_env, make_world
 from falcon.envs.robot import FORWARD, NUM_ACTIONS
 from falcon.envs.simulator import SimWorld
@@ -136,7 +136,10 @@ def record_episode(env, policy: str, steps: int, seed: int = 0) -> EpisodeTrace:
         end = "max steps"
     else:
         end = "human collision" if last.get(keys.HUMAN_COLLISION).any() else "STOP"
-    get = lambda key: np.stack([s.get(key)[0].numpy() for s in states])  # noqa: E731
+
+    def get(key) -> np.ndarray:
+        return np.stack([s.get(key)[0].numpy() for s in states])
+
     sim = env.base_env.sim
     ep = sim.world.episodes[int(sim.episode_index[0])]
     mask = get(keys.HUMAN_MASK).any(axis=0)
@@ -155,7 +158,9 @@ def frame_steps(num_states: int, frames: int) -> np.ndarray:
 def draw_episode(trace: EpisodeTrace, grid, frames: int, policy: str, success_distance: float = 0.2) -> bytes:
     """The episode picture as PNG bytes (matplotlib, no display needed)."""
     import matplotlib
-    from matplotlib.figure import Figure  # no pyplot: no GUI backend, no global figure state
+    from matplotlib.figure import (
+        Figure,  # no pyplot: no GUI backend, no global figure state
+    )
     from matplotlib.patches import Circle
 
     shown = frame_steps(len(trace.depth), frames)
@@ -221,7 +226,7 @@ def run_render_episode(args: argparse.Namespace) -> int:
     finally:
         env.base_env.sim.renderer.close()
     png = draw_episode(trace, env.base_env.sim.world.navgrids[0], args.frames, args.policy, cfg.success_distance)
-    write_atomic(out, png)
+    write_bytes(out, png)
     m = trace.metrics
     print(f"episode {trace.episode_id} ({trace.scene_id}): {len(trace.poses) - 1} steps, ended by {trace.end}, "
           f"success {m.get('success', 0.0):.0f}, SPL {m.get('spl', 0.0):.2f}, humans {int(trace.human_mask.sum())} "
