@@ -13,12 +13,11 @@ from __future__ import annotations
 import argparse
 import datetime
 import importlib
-import os
 import sys
-import tempfile
 from pathlib import Path
 
 from benchmarks.common import machine_info
+from falcon.atomic import write_text
 
 HERE = Path(__file__).resolve().parent
 
@@ -45,10 +44,7 @@ def main(argv: list[str] | None = None) -> int:
         sections[name] = f"{text}\n\n{stamp}\n"
     body = "# Benchmarks\n\nWritten by `python -m benchmarks.run_all`; each section names its date and machine. Timings are medians; each compares against a baseline measured in the same run.\n\n"
     body += "\n".join(f"<!-- bench:{n} -->\n{sections[n]}" for n in sorted(sections))
-    fd, tmp = tempfile.mkstemp(dir=out.parent, prefix=".BENCHMARKS.")
-    with os.fdopen(fd, "w") as f:
-        f.write(body)
-    os.replace(tmp, out)
+    write_text(out, body)
     print(f"[benchmarks] wrote {out}", file=sys.stderr)
     return 0
 

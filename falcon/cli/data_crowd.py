@@ -13,13 +13,12 @@ from __future__ import annotations
 
 import argparse
 import logging
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from falcon.cli.data_scenes import _non_negative_int, _positive_int
+from falcon.atomic import atomic_path
 from falcon.errors import FalconInputError
 
 log = logging.getLogger(__name__)
@@ -131,12 +130,8 @@ def _draw(path: Path, grid, polygons, crowd, trail, episode, radius: float, titl
     ax.set_aspect("equal")
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     fig.tight_layout()
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".png")
-    os.close(fd)
     try:
-        fig.savefig(tmp, format="png")
-        os.replace(tmp, path)
+        with atomic_path(path, suffix=".png") as tmp:
+            fig.savefig(tmp, format="png")
     finally:
         plt.close(fig)
-        if os.path.exists(tmp):
-            os.unlink(tmp)

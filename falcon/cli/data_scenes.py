@@ -8,8 +8,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +17,7 @@ from falcon.envs.navgrid import NavGrid, build_navgrid
 from falcon.envs.procedural import FAMILIES, export_scene, generate_scene
 from falcon.envs.scene import UP_AXES, load_scene
 from falcon.envs.topdown import load_topdown
+from falcon.atomic import atomic_path
 from falcon.errors import FalconInputError
 
 
@@ -151,11 +150,5 @@ def write_png(grid: NavGrid, path: Path) -> None:
     path = Path(path)
     if not path.parent.is_dir():
         raise FalconInputError("the directory does not exist", path=path.parent, field="--png")
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".png")
-    os.close(fd)
-    try:
+    with atomic_path(path, suffix=".png") as tmp:
         Image.fromarray(occupancy_image(grid)).save(tmp, format="PNG")
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)

@@ -38,9 +38,10 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from falcon.atomic import write_bytes
 from falcon.envs import procedural
 from falcon.envs.episode_sampler import EpisodeSamplerConfig, sample_episodes
-from falcon.envs.episodes import Episode, load_episodes, save_episodes, write_atomic
+from falcon.envs.episodes import Episode, load_episodes, save_episodes
 from falcon.envs.navgrid import build_navgrid
 from falcon.envs.population import PopulationBins
 from falcon.envs.scene import load_scene
@@ -165,7 +166,7 @@ def load_dataset(name: str, split: str, root=None, *, scenes: dict | None = None
     if not (_read_json(manifest_path) == plan and episodes_path.is_file()
             and all((scene_root / sid).is_file() for sid in scene_ids)):
         _build(name, split, plan, opts, scene_root, episodes_path)
-        write_atomic(manifest_path, (json.dumps(plan, indent=2, sort_keys=True) + "\n").encode())
+        write_bytes(manifest_path, (json.dumps(plan, indent=2, sort_keys=True) + "\n").encode())
     else:
         log.info("%s/%s: reusing %s", name, split, split_dir)
     episodes = load_episodes(episodes_path, scene_root, scenes=scenes, navgrids=navgrids,

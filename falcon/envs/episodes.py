@@ -33,8 +33,6 @@ import io
 import json
 import logging
 import math
-import os
-import tempfile
 import zlib
 from collections.abc import Mapping, MutableMapping, Sequence
 from dataclasses import dataclass, field
@@ -42,6 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
+from falcon.atomic import write_bytes
 from falcon.errors import FalconInputError
 
 log = logging.getLogger(__name__)
@@ -120,19 +119,6 @@ def episode_to_json(ep: Episode, scene) -> dict:
     }
 
 
-def write_atomic(path: Path, data: bytes) -> None:
-    """Write ``data`` through a temporary file in the same folder, then ``os.replace``."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
 
 def _gzip_json(obj) -> bytes:
     """Deterministic bytes: no timestamp or file name in the gzip header."""
@@ -153,7 +139,7 @@ def save_episodes(path, episodes: Sequence[Episode], scenes: Mapping[str, object
     if missing:
         raise ValueError(f"no Scene given for scene_id(s) {missing[:5]}")
     if not content:
-        write_atomic(path, _gzip_json({"episodes": [episode_to_json(e, scenes[e.scene_id]) for e in episodes]}))
+        write_bytes(path, _gzip_json({"episodes": [episode_to_json(e, scenes[e.scene_id]) for e in episodes]}))
         return path
     by_scene: dict[str, list[dict]] = {}
     for e in episodes:
@@ -162,8 +148,8 @@ def save_episodes(path, episodes: Sequence[Episode], scenes: Mapping[str, object
     if len(set(names.values())) != len(names):
         raise ValueError(f"scene ids share a file name, cannot write one content file each: {sorted(by_scene)}")
     for sid, records in by_scene.items():
-        write_atomic(path.parent / "content" / f"{names[sid]}.json.gz", _gzip_json({"episodes": records}))
-    write_atomic(path, _gzip_json({"episodes": []}))
+        write_bytes(path.parent / "content" / f"{names[sid]}.json.gz", _gzip_json({"episodes": records}))
+    write_bytes(path, _gzip_json({"episodes": []}))
     return path
 
 

@@ -18,14 +18,13 @@ from __future__ import annotations
 
 import json
 import logging
-import os
-import tempfile
 from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 import trimesh
 
+from falcon.atomic import write_bytes
 from falcon.envs.layout import Plan, Rect, bsp_plan, office_plan
 from falcon.envs.navgrid import build_navgrid
 from falcon.envs.scene import Scene, frame_transform
@@ -305,17 +304,6 @@ def _ensure_connected(scene: Scene, layout: Layout, meta) -> Scene:
     raise RuntimeError(f"procedural scene {scene.name} stayed disconnected")
 
 
-def _write_atomic(path: Path, data: bytes) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
 
 def scene_glb_bytes(scene: Scene) -> bytes:
     """The scene as ``.glb`` bytes in its file frame (y-up for procedural scenes)."""
@@ -329,11 +317,11 @@ def export_scene(scene: Scene, out_dir) -> Path:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     glb = out_dir / f"{scene.name}.glb"
-    _write_atomic(glb, scene_glb_bytes(scene))
-    _write_atomic(out_dir / f"{scene.name}.json", (json.dumps(scene.meta, indent=2, sort_keys=True) + "\n").encode())
+    write_bytes(glb, scene_glb_bytes(scene))
+    write_bytes(out_dir / f"{scene.name}.json", (json.dumps(scene.meta, indent=2, sort_keys=True) + "\n").encode())
     rot = scene.to_project[:3, :3]
     scale = float(np.linalg.norm(rot[:, 0]))
     stage = {"render_asset": glb.name, "up": (rot[2] / scale).round(6).tolist(), "front": (rot[1] / scale).round(6).tolist(),
              "scale": [scale] * 3}
-    _write_atomic(out_dir / f"{scene.name}.stage_config.json", (json.dumps(stage, indent=2) + "\n").encode())
+    write_bytes(out_dir / f"{scene.name}.stage_config.json", (json.dumps(stage, indent=2) + "\n").encode())
     return glb

@@ -17,12 +17,12 @@ import argparse
 import json
 import logging
 import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from falcon.atomic import atomic_path
 from falcon.errors import FalconInputError
 
 log = logging.getLogger(__name__)
@@ -180,22 +180,17 @@ def plot_spl_curves(runs: list[Run], path: str | os.PathLike, window: int = 10) 
     ax.grid(alpha=0.3)
     if ax.lines:
         ax.legend(fontsize=8)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".png")
-    os.close(fd)
     try:
-        fig.savefig(tmp, format="png", bbox_inches="tight")
-        os.replace(tmp, path)
+        with atomic_path(path, suffix=".png") as tmp:
+            fig.savefig(tmp, format="png", bbox_inches="tight")
     finally:
         plt.close(fig)
-        if os.path.exists(tmp):
-            os.unlink(tmp)
     return path
 
 
 def run_ablation(args: argparse.Namespace) -> int:
     """The ``ablation`` subcommand: prints the table, writes it and the curve beside the sweep."""
-    from falcon.trainer.loggers import atomic_write_text
+    from falcon.atomic import write_text as atomic_write_text
 
     if args.window < 1:
         raise FalconInputError(f"must be >= 1, got {args.window}", field="--window")

@@ -21,7 +21,6 @@ import logging
 import os
 import random
 import re
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -33,26 +32,11 @@ from falcon.errors import FalconInputError
 log = logging.getLogger(__name__)
 
 POLICY_FORMAT = "falcon-policy/1"
+from falcon.atomic import torch_save as atomic_torch_save  # noqa: E402
+
 FULL_FORMAT = "falcon-full/1"
 _FULL_RE = re.compile(r"^full_(\d{6,})\.pt$")
 
-
-def atomic_torch_save(obj: object, path: str | os.PathLike) -> Path:
-    """``torch.save`` to a temporary file beside ``path``, then ``os.replace`` it into place."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            torch.save(obj, f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
 
 
 def _load(path: str | os.PathLike, expected_format: str, what: str) -> dict:

@@ -13,31 +13,17 @@ import json
 import logging
 import math
 import os
-import tempfile
 from pathlib import Path
 
 from falcon.errors import FalconInputError
+
+from falcon.atomic import write_text as atomic_write_text  # noqa: E402
 
 log = logging.getLogger(__name__)
 
 METRICS_FILE = "metrics.jsonl"
 SUMMARY_FILE = "summary.json"
 
-
-def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
-    """Writes ``text`` to a temporary file beside ``path`` and moves it into place."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
 
 
 def read_metrics(path: str | os.PathLike) -> list[dict]:
