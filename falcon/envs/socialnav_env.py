@@ -74,7 +74,9 @@ class SocialNavEnv(EnvBase):
         metrics["episode_index"] = Unbounded(B + (1,), dtype=i64)
         self.observation_spec = Composite(
             {
-                keys.DEPTH: Bounded(0.0, 1.0, B + (1, r, r), dtype=f32),
+                # Values lie in [0, 1]; Unbounded because TorchRL clones the output spec ~250 times while
+                # building a transformed env, and a Bounded spec's full-size low/high made that peak at 2.8 GiB (256², B=16).
+                keys.DEPTH: Unbounded(B + (1, r, r), dtype=f32),
                 keys.POINTGOAL: Unbounded(B + (3,), dtype=f32),
                 keys.PREV_ACTION: Categorical(NUM_ACTIONS + 1, shape=B, dtype=i64),
                 keys.PRIVILEGED: privileged,
