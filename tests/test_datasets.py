@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from falcon.cli.data import main as data_main
-from falcon.envs.datasets import BUILTIN, CASTLE_SCENE_ID, data_root, load_dataset, scenes_dir
+from falcon.envs.datasets import BUILTIN, CASTLE_SCENE_ID, data_root, load_dataset, scenes_dir, split_dir
 from falcon.envs.episodes import load_episodes
 from falcon.errors import FalconInputError
 
@@ -31,25 +31,32 @@ def test_builds_a_split_with_both_families(home_val):
     ids = {p.relative_to(scenes_dir).as_posix() for p in paths}
     assert {e.scene_id for e in episodes} == ids
     assert all(e.human_num >= 1 for e in episodes)
-    manifest = json.loads((root / "social-proc-home" / "val" / "manifest.json").read_text())
+    manifest = json.loads((split_dir("social-proc-home", "val", root, **TINY) / "manifest.json").read_text())
     assert manifest["versions"]["datasets"] >= 1 and manifest["episodes_per_scene"] == 3
 
 
 def test_cache_is_reused_and_rebuilt_when_the_request_changes(home_val):
     root, (_, episodes) = home_val
-    ep_file = root / "social-proc-home" / "val" / "val.json.gz"
+    ep_file = split_dir("social-proc-home", "val", root, **TINY) / "val.json.gz"
     stamp = ep_file.stat().st_mtime_ns
     _, again = load_dataset("social-proc-home", "val", root=root, **TINY)
     assert ep_file.stat().st_mtime_ns == stamp  # not rewritten
     assert [e.episode_id for e in again] == [e.episode_id for e in episodes]
     np.testing.assert_array_equal(again[0].start, episodes[0].start)
-    # Another seed is another dataset: rebuilt in place, different episodes.
+    # Another seed is another dataset: built in its own folder, different episodes; the first stays.
     _, other = load_dataset("social-proc-home", "val", root=root, seed=1, **TINY)
-    assert ep_file.stat().st_mtime_ns != stamp
+    assert split_dir("social-proc-home", "val", root, seed=1, **TINY) != ep_file.parent
+    assert ep_file.stat().st_mtime_ns == stamp
     assert {e.scene_id for e in other}.isdisjoint({e.scene_id for e in episodes})
-    # Back to the first request: same episodes as the very first build.
+    # Back to the first request: reused as it was.
     _, back = load_dataset("social-proc-home", "val", root=root, **TINY)
+    assert ep_file.stat().st_mtime_ns == stamp
     np.testing.assert_array_equal(back[-1].goal, episodes[-1].goal)
+    # A changed manifest (another generator version) is rebuilt in place.
+    manifest = ep_file.parent / "manifest.json"
+    manifest.write_text(manifest.read_text().replace('"episodes_per_scene": 3', '"episodes_per_scene": 99'))
+    load_dataset("social-proc-home", "val", root=root, **TINY)
+    assert ep_file.stat().st_mtime_ns != stamp
 
 
 def test_caller_gets_scenes_and_grids_by_scene_id(home_val):
@@ -64,8 +71,8 @@ def test_caller_gets_scenes_and_grids_by_scene_id(home_val):
 def test_same_seed_same_bytes_anywhere(home_val, tmp_path):
     root, _ = home_val
     load_dataset("social-proc-home", "val", root=tmp_path, **TINY)
-    a = (root / "social-proc-home" / "val" / "val.json.gz").read_bytes()
-    b = (tmp_path / "social-proc-home" / "val" / "val.json.gz").read_bytes()
+    a = (split_dir("social-proc-home", "val", root, **TINY) / "val.json.gz").read_bytes()
+    b = (split_dir("social-proc-home", "val", tmp_path, **TINY) / "val.json.gz").read_bytes()
     assert a == b
 
 
@@ -105,7 +112,7 @@ def test_hall_test_split_has_the_castle(shared_scenes, tmp_path):
 def test_bad_requests_raise_one_clear_error(tmp_path, args, kwargs, match):
     with pytest.raises(FalconInputError, match=match):
         load_dataset(*args, root=tmp_path, **kwargs)
-    assert not (tmp_path / args[0] / args[1] / "manifest.json").exists()
+    assert not list((tmp_path / args[0]).glob(f"{args[1]}*/manifest.json"))
 
 
 def test_every_builtin_split_is_declared():

@@ -154,8 +154,8 @@ def load_dataset(name: str, split: str, root=None, *, scenes: dict | None = None
                                path="dataset options", field=unknown[0])
     opts = DatasetOptions(**options)
     base = data_root(root) / name
-    scene_root, split_dir = base / "scenes", base / split
     plan = _split_plan(name, split, opts)
+    scene_root, split_dir = base / "scenes", base / _split_folder(split, plan, opts)
     if not plan["scenes"] or plan["episodes_per_scene"] == 0:
         raise FalconInputError(f"{name}/{split} would be empty ({len(plan['scenes'])} scenes x "
                                f"{plan['episodes_per_scene']} episodes); ask for at least one of each",
@@ -172,6 +172,24 @@ def load_dataset(name: str, split: str, root=None, *, scenes: dict | None = None
     episodes = load_episodes(episodes_path, scene_root, scenes=scenes, navgrids=navgrids,
                              navgrid_cell=opts.navgrid_cell, robot_radius=opts.robot_radius)
     return [scene_root / sid for sid in scene_ids], episodes
+
+
+def split_dir(name: str, split: str, root=None, **options) -> Path:
+    """The cache folder of a built-in split asked for with ``options`` (where its files live)."""
+    opts = DatasetOptions(**options)
+    return data_root(root) / name / _split_folder(split, _split_plan(name, split, opts), opts)
+
+
+def _split_folder(split: str, plan: dict, opts: DatasetOptions) -> str:
+    """``<split>`` for the default options, ``<split>-<hash of the plan>`` for any other.
+
+    A variant (other sizes, seed or sampler) gets its own folder, so asking for one
+    never replaces the cache another run relies on.
+    """
+    default = _split_plan(plan["dataset"], split, DatasetOptions(castle_map=opts.castle_map))
+    if plan == default:
+        return split
+    return f"{split}-{zlib.crc32(json.dumps(plan, sort_keys=True).encode()):08x}"
 
 
 def _split_plan(name: str, split: str, opts: DatasetOptions) -> dict:
