@@ -83,7 +83,11 @@ def test_bad_input_exits_2_with_one_line(tmp_path, shared_scenes, capsys):
         lines = captured.err.strip().splitlines()
         assert len(lines) == 1, captured.err
         assert str(path) in lines[0] and problem in lines[0]
-        assert captured.out == ""
+        if problem == "no floor":  # the mesh loaded: its figures are reported, then the error
+            report = json.loads(captured.out)
+            assert report["triangles"] > 0 and len(report["bounds"]) == 2 and "no floor" in report["error"]
+        else:
+            assert captured.out == ""
 
 
 def test_bad_input_through_the_console_entry_point(tmp_path, shared_scenes):

@@ -88,13 +88,20 @@ def scene_info(args: argparse.Namespace) -> tuple[dict, NavGrid]:
         scene = load_scene(args.path, up=args.up, scale=args.scale)
     if args.robot_radius < 0:
         raise FalconInputError(f"must be >= 0 metres, got {args.robot_radius}", field="--robot-radius")
-    grid = build_navgrid(scene, cell=args.cell, robot_radius=args.robot_radius, robot_height=args.robot_height)
-    islands = np.sort(grid.island_areas[1:])[::-1]
-    info = {
+    mesh_info = {
         "path": str(args.path),
         "name": scene.name,
         "triangles": int(len(scene.mesh.faces)),
         "bounds": np.round(scene.mesh.bounds, 4).tolist(),
+    }
+    try:
+        grid = build_navgrid(scene, cell=args.cell, robot_radius=args.robot_radius, robot_height=args.robot_height)
+    except FalconInputError as err:  # e.g. no floor: the mesh figures are still worth reporting
+        err.partial_info = {**mesh_info, "meta": scene.meta}
+        raise
+    islands = np.sort(grid.island_areas[1:])[::-1]
+    info = {
+        **mesh_info,
         "floor_z": round(grid.floor_z, 4) + 0.0,  # no -0.0
         "cell": grid.cell,
         "robot_radius": grid.robot_radius,
@@ -110,8 +117,17 @@ def scene_info(args: argparse.Namespace) -> tuple[dict, NavGrid]:
 
 
 def run_scene_info(args: argparse.Namespace) -> int:
-    """Print the report (text or JSON); optionally write the PNG."""
-    info, grid = scene_info(args)
+    """Print the report (text or JSON); optionally write the PNG.
+
+    A mesh that loads but has no usable floor still gets its mesh figures
+    (triangles, bounds) printed with ``--json``; the error line follows on stderr (exit 2).
+    """
+    try:
+        info, grid = scene_info(args)
+    except FalconInputError as err:
+        if args.json and hasattr(err, "partial_info"):
+            print(json.dumps({**err.partial_info, "error": str(err)}))
+        raise
     if args.png is not None:
         write_png(grid, args.png)
         info["png"] = str(args.png)
