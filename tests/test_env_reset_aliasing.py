@@ -60,3 +60,26 @@ def test_collector_batch_keeps_done_steps(tmp_path):
     assert torch.all(steps_in_episode[done] == 7)
     # within an episode, next and root agree on the episode index
     assert torch.equal(nxt_idx[~done], root_idx[~done])
+
+
+def test_terminal_frame_is_skipped_unless_asked(tmp_path):
+    """STOP ends the episode: its last frame is not rendered by default (nothing reads it), and is with render_terminal."""
+    for render_terminal in (False, True):
+        cfg = EnvConfig(num_envs=2, resolution=16, split="val", data_dir=str(tmp_path), render_terminal=render_terminal,
+                        extra={"num_scenes": 1, "episodes_per_scene": 6})
+        env = make_env(cfg, seed=0, world=make_world(cfg))
+        sim = env.base_env.sim
+        td = env.reset()
+        td["action"] = torch.tensor([3, 3])  # turn right: a new view in both
+        td = env.step(td)["next"]
+        before = td[keys.DEPTH].clone()
+        td["action"] = torch.tensor([0, 3])  # env 0 stops (terminated), env 1 turns again
+        out = env.step(td)["next"]
+        assert bool(out["terminated"][0]) and not bool(out["terminated"][1])
+        assert not torch.equal(out[keys.DEPTH][1], before[1])
+        fresh = sim.renderer.render(sim.scene_index[:1], sim.pose[:1], sim._floor_z[sim.scene_index[:1]],
+                                    sim.crowd.positions[:1], sim.crowd.mask[:1])
+        if render_terminal:
+            assert torch.allclose(out[keys.DEPTH][0, 0], torch.from_numpy(fresh[0]))
+        else:
+            assert torch.equal(out[keys.DEPTH][0], before[0])

@@ -209,9 +209,14 @@ class SocialNavSimulator:
         self.truncated = (self.steps >= self.cfg.max_steps) & ~self.terminated
         self.metrics.update(self.pose[:, :2], self.human_distances(), self.crowd.mask,
                             collided=self.human_collision, stop_called=stop)
-        self._render(every)
+        if self.cfg.render_terminal or not self.terminated.any():
+            self._render(every)
+        else:  # a terminated episode's last frame is never read (no policy step, no bootstrap): skip it
+            self._render(np.flatnonzero(~self.terminated))
 
     def _render(self, envs: np.ndarray) -> None:
+        if len(envs) == 0:
+            return
         if len(envs) == self.num_envs:
             self.renderer.render(self.scene_index, self.pose, self._floor_z[self.scene_index],
                                  self.crowd.positions, self.crowd.mask, out=self.depth)
