@@ -11,6 +11,7 @@ defaults:
   - model: falcon_mini  # policy network size (conf/model/)
   - aux: none  # auxiliary heads and losses (conf/aux/)
   - trainer: ppo  # PPO settings (conf/trainer/)
+  - collector: local  # where rollouts are collected: local | multiprocess | ray (conf/collector/)
   - logger: csv  # where scalars go (conf/logger/)
   - viz: none  # debug stream fed from each collected batch (conf/viz/)
   - experiment: ???  # which run (conf/experiment/): a run must choose

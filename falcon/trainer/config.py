@@ -21,6 +21,7 @@ from falcon.errors import FalconInputError
 
 SCHEMA_NAME = "falcon_train_schema"
 LOGGER_BACKENDS = {"csv": None, "tensorboard": "tensorboard", "wandb": "wandb"}  # backend -> package it needs
+COLLECTOR_BACKENDS = {"local": None, "multiprocess": None, "ray": "ray"}  # backend -> package it needs
 
 
 @dataclass
@@ -81,6 +82,19 @@ class TrainerConfig:
 
 
 @dataclass
+class CollectorConfig:
+    """Where the rollouts are collected (falcon/trainer/collectors.py); the learner stays in the trainer's process."""
+
+    backend: str = "local"  # local (one batched env here) | multiprocess (torchrl MultiSyncCollector) | ray (RayCollector)
+    num_workers: int = 1  # worker processes / Ray actors; each steps env.num_envs / num_workers sub-envs (local: 1)
+    worker_threads: int = 1  # torch intra-op threads in each worker process (its policy copy runs on the CPU)
+    ray_address: str | None = None  # ray: null starts a one-machine cluster on loopback; "auto" or "HOST:PORT" joins one
+    ray_num_cpus: int | None = None  # ray, local cluster only: CPUs it offers (null: every core)
+    cpus_per_worker: float = 1.0  # ray: CPUs reserved for each worker actor
+    max_worker_restarts: int = 3  # multiprocess, ray: dead workers replaced per run; then a stop with a checkpoint
+
+
+@dataclass
 class LoggerConfig:
     """Where the scalars go; ``metrics.jsonl`` in the run dir is always written."""
 
@@ -112,6 +126,7 @@ class TrainConfig:
     model: ModelConfig = field(default_factory=ModelConfig)
     aux: AuxConfig = field(default_factory=AuxConfig)
     trainer: TrainerConfig = field(default_factory=TrainerConfig)
+    collector: CollectorConfig = field(default_factory=CollectorConfig)
     logger: LoggerConfig = field(default_factory=LoggerConfig)
     viz: VizConfig = field(default_factory=VizConfig)
 
@@ -149,6 +164,31 @@ def _number(key: str, value: Any, low: float, high: float, low_open: bool = Fals
     ok = ok and (value > low if low_open else value >= low) and value <= high
     if not ok:
         raise _bad(key, value, f"a number in {'(' if low_open else '['}{low}, {high}]")
+
+
+def validate_collector(c: CollectorConfig, num_envs: int) -> None:
+    """Checks the ``collector`` section against ``env.num_envs`` (each worker gets an equal share of sub-envs)."""
+    if c.backend not in COLLECTOR_BACKENDS:
+        raise _bad("collector.backend", c.backend, " | ".join(COLLECTOR_BACKENDS))
+    package = COLLECTOR_BACKENDS[c.backend]
+    if package and importlib.util.find_spec(package) is None:
+        raise _bad("collector.backend", c.backend, f"a backend whose package is installed ('{package}' is not: "
+                   "pip install 'falcon-socialnav[ray]', or use collector=local / collector=multiprocess)")
+    _positive_int("collector.num_workers", c.num_workers)
+    if c.backend == "local" and c.num_workers != 1:
+        raise _bad("collector.num_workers", c.num_workers,
+                   "1 with collector.backend=local (choose collector=multiprocess or collector=ray for more workers)")
+    if num_envs % c.num_workers:
+        raise _bad("collector.num_workers", c.num_workers,
+                   f"a divisor of env.num_envs ({num_envs}): every worker steps an equal share of the sub-envs")
+    _positive_int("collector.worker_threads", c.worker_threads)
+    if c.ray_address is not None and (not isinstance(c.ray_address, str) or not c.ray_address.strip()):
+        raise _bad("collector.ray_address", c.ray_address, 'null (start a local cluster), "auto" or "HOST:PORT"')
+    if c.ray_num_cpus is not None:
+        _positive_int("collector.ray_num_cpus", c.ray_num_cpus)
+    _number("collector.cpus_per_worker", c.cpus_per_worker, 0.0, float("inf"), low_open=True)
+    if not isinstance(c.max_worker_restarts, int) or isinstance(c.max_worker_restarts, bool) or c.max_worker_restarts < 0:
+        raise _bad("collector.max_worker_restarts", c.max_worker_restarts, "an integer >= 0")
 
 
 def validate_config(cfg: TrainConfig) -> TrainConfig:
@@ -189,6 +229,12 @@ def validate_config(cfg: TrainConfig) -> TrainConfig:
         _positive_int("trainer.num_threads", t.num_threads)
     if not (t.device == "cpu" or t.device.startswith("cuda")):
         raise _bad("trainer.device", t.device, "cpu | cuda | cuda:N")
+    if t.device.startswith("cuda"):
+        import torch
+
+        if not torch.cuda.is_available():
+            raise _bad("trainer.device", t.device, "cpu (torch sees no CUDA device here: "
+                       f"torch {torch.__version__}, CUDA build {torch.version.cuda})")
     v = t.validation
     if not isinstance(v.episodes, int) or v.episodes < 0:
         raise _bad("trainer.validation.episodes", v.episodes, "an integer >= 0 (0 = skip)")
@@ -200,6 +246,7 @@ def validate_config(cfg: TrainConfig) -> TrainConfig:
         raise _bad("logger.backend", cfg.logger.backend, f"a backend whose package is installed ('{package}' is not: "
                    f"pip install {package}, or use logger=csv)")
     _positive_int("logger.log_every", cfg.logger.log_every)
+    validate_collector(cfg.collector, cfg.env.num_envs)
     from falcon.trainer.callbacks import VIZ_FACTORIES
 
     if cfg.viz.name not in VIZ_FACTORIES:

@@ -2,22 +2,25 @@
 
 One update:
 
-1. the torchrl ``Collector`` steps the batched env for ``rollout_length``
-   steps with trunk + critic + sampling actor, giving a ``(B, T)`` batch with
-   ``V(s_t)`` already computed (one trunk pass per frame);
+1. a torchrl collector (``collector.backend``: the batched env here, or K
+   worker processes / Ray actors, see ``collectors.py``) steps the env for
+   ``rollout_length`` steps with trunk + critic + sampling actor, giving a
+   ``(B, T)`` batch with ``V(s_t)`` already computed (one trunk pass per frame);
 2. per-batch callbacks run (debug streams, see ``callbacks.py``);
 3. GAE (γ, λ) with recurrent bootstrapping (``advantage.py``);
 4. ``ppo_epochs`` passes over ``num_minibatches`` minibatches of whole
    sequences (the batch split along B), each a forward of the loss, one
    backward of the sum of its ``loss_*`` terms, grad-norm clip, Adam step;
-5. scalars logged, progress bar advanced, checkpoints every ``checkpoint_every`` updates.
+5. the new weights sent to the collection workers (worker backends only);
+6. scalars logged, progress bar advanced, checkpoints every ``checkpoint_every`` updates.
 
 Exact resume: the run is cut into segments of ``checkpoint_every`` updates.
-Each segment starts with a fresh collector on the env re-seeded from
+Each segment starts collection on the env(s) re-seeded from
 ``(seed, update)`` and fully reset, right after the checkpoint of that update
-was written. A resumed run restores the checkpoint (weights, optimizer, RNG
-states, counters) and starts the same segment the same way, so everything it
-computes afterwards equals the uninterrupted run. The price: episodes running
+was written (``collectors.py`` says how for each backend). A resumed run
+restores the checkpoint (weights, optimizer, RNG states, counters) and
+starts the same segment the same way, so everything it computes afterwards
+equals the uninterrupted run. The price: episodes running
 at a checkpoint boundary are cut (their last step still bootstraps from the
 critic, so advantages stay unbiased).
 """
@@ -32,7 +35,6 @@ from pathlib import Path
 
 import torch
 from tensordict import TensorDictBase
-from torchrl.collectors import Collector
 from tqdm.auto import tqdm
 
 from falcon import keys
@@ -48,6 +50,7 @@ from falcon.trainer.checkpoint import (
     save_full_checkpoint,
     save_policy_checkpoint,
 )
+from falcon.trainer.collectors import CollectorFailure, make_collection
 from falcon.trainer.config import TrainConfig, validate_config
 from falcon.trainer.episode_stats import batch_statistics
 from falcon.trainer.loggers import RunLogger
@@ -141,12 +144,11 @@ class PPOTrainer:
         if viz is not None:
             self.callbacks.append(viz)
         self.callbacks.extend(callbacks)
+        self.collection = make_collection(cfg, self.parts, env_factory)  # (before the stopwatch hooks the policy)
         self.logger = RunLogger(self.run_dir, cfg.logger.backend, exp_name=cfg.name, hparams=config_summary(cfg),
                                 resume_update=(self.update, self.frames) if resume_from is not None else None,
                                 project=cfg.logger.project)
         self.policy_clock = _Stopwatch(self.parts.collect_policy)
-        self._collector: Collector | None = None
-        self._iterator = None
         self._segment_update: int | None = None
         self._stop_requested = False
 
@@ -168,22 +170,14 @@ class PPOTrainer:
                 "segment_seed": segment_seed(self.cfg.seed, self.update)}
 
     def _start_segment(self) -> None:
-        """A fresh collector on the re-seeded, fully reset env (see the module docstring)."""
-        self._close_collector()
-        self.env.set_seed(segment_seed(self.cfg.seed, self.update))
-        device = torch.device(self.cfg.trainer.device)
-        # the env steps on the CPU; with a GPU policy the collector moves each step's data there
-        devices = {} if device.type == "cpu" else {"policy_device": device, "storing_device": device, "env_device": "cpu"}
-        self._collector = Collector(self.env, self.parts.collect_policy, frames_per_batch=self.frames_per_batch,
-                                    total_frames=-1, auto_register_policy_transforms=True, **devices)
-        self._iterator = iter(self._collector)
+        """Collection restarts on the re-seeded, fully reset env(s) (see the module docstring)."""
+        self.collection.start_segment(segment_seed(self.cfg.seed, self.update))
         self._segment_update = self.update
         self.policy_clock.take()  # the collector's construction ran the policy once: not a collection step
 
     def _close_collector(self) -> None:
-        if self._collector is not None:
-            self._collector.shutdown(close_env=False)
-            self._collector = self._iterator = None
+        self.collection.close()
+        self._segment_update = None
 
     # --- the loop -------------------------------------------------------------------------
     def ppo_update(self, batch: TensorDictBase) -> dict[str, float]:
@@ -210,11 +204,11 @@ class PPOTrainer:
 
     def train_step(self) -> dict[str, float]:
         """One update (collect, callbacks, GAE, PPO epochs); returns its scalars."""
-        if self._collector is None or (self.update % self.cfg.trainer.checkpoint_every == 0
-                                       and self._segment_update != self.update):
+        if self._segment_update is None or (self.update % self.cfg.trainer.checkpoint_every == 0
+                                            and self._segment_update != self.update):
             self._start_segment()
         t0 = time.perf_counter()
-        batch = next(self._iterator)
+        batch = self.collection.next_batch()
         t_collect = time.perf_counter() - t0
         t_policy = self.policy_clock.take()
         info = {"update": self.update, "frames": self.frames + batch.numel(), "run_dir": self.run_dir, "trainer": self}
@@ -227,6 +221,9 @@ class PPOTrainer:
         scalars = value_statistics(batch)
         scalars.update(self.ppo_update(batch))
         t_update = time.perf_counter() - t2
+        t3 = time.perf_counter()
+        self.collection.sync_weights()  # the workers' policy copies get the new weights (local: nothing to send)
+        t_sync = time.perf_counter() - t3
         scalars.update(batch_statistics(batch))
         self.update += 1
         self.frames += batch.numel()
@@ -234,7 +231,8 @@ class PPOTrainer:
         total = time.perf_counter() - t0
         scalars.update({
             "time/env_s": t_collect - t_policy, "time/policy_forward_s": t_policy, "time/gae_s": t_gae,
-            "time/update_s": t_update, "fps/total": batch.numel() / total, "fps/collect": batch.numel() / t_collect,
+            "time/update_s": t_update, "time/weight_sync_s": t_sync, "fps/total": batch.numel() / total,
+            "fps/collect": batch.numel() / t_collect,
             "episode/total": float(self.episodes),
         })
         return scalars
@@ -276,6 +274,12 @@ class PPOTrainer:
                                 succ=f"{scalars.get('episode/success', float('nan')):.2f}")
                 if self.update % cfg.trainer.checkpoint_every == 0:
                     self.save_checkpoint()
+        except CollectorFailure as err:
+            self.save_checkpoint()  # the updates done so far survive the lost workers
+            message = (f"{err}; training stopped at update {self.update} ({self.frames} frames) and wrote the full "
+                       f"checkpoint {self.checkpoints.full_path(self.update)}: run again with resume=true to continue")
+            log.error(message)
+            raise CollectorFailure(message) from err
         finally:
             bar.close()
             self._close_collector()
