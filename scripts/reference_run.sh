@@ -7,7 +7,9 @@ COMMON="model=tiny env.resolution=64 env.num_envs=8 trainer.rollout_length=64 tr
 stage="${1:-all}"
 if [[ $stage == all || $stage == train ]]; then
   falcon-train experiment=pointnav_pretrain $COMMON trainer.lr=1e-3 trainer.total_frames=400000 name=ref_pointnav_tiny
-  falcon-train experiment=ablation/falcon $COMMON trainer.lr=5e-4 trainer.total_frames=250000 name=ref_falcon_tiny \
+  # The recorded run was started with total_frames=250000 and stopped after update 307; RESULTS.md
+  # evaluates its checkpoint policy_000300.pt (153,600 frames), which this shorter run writes as well.
+  falcon-train experiment=ablation/falcon $COMMON trainer.lr=5e-4 trainer.total_frames=153600 name=ref_falcon_tiny \
     init_from=outputs/ref_pointnav_tiny/seed0/checkpoints/policy_final.pt
 fi
 if [[ $stage == all || $stage == baselines ]]; then
@@ -17,12 +19,14 @@ if [[ $stage == all || $stage == baselines ]]; then
   done; done
 fi
 if [[ $stage == all || $stage == learned ]]; then
-  for s in 0 1 2; do for d in home hall; do
+  for d in home hall; do  # the recorded run: PointNav on seed 0, Falcon on seeds 0 and 1 (time budget)
     falcon-eval policy=outputs/ref_pointnav_tiny/seed0/checkpoints/policy_final.pt name=PointNav-tiny \
-      dataset=social-proc-$d split=test seed=$s out=results/pointnav_${d}_s$s
-    falcon-eval policy=outputs/ref_falcon_tiny/seed0/checkpoints/policy_final.pt name=Falcon-tiny \
-      dataset=social-proc-$d split=test seed=$s out=results/falcon_${d}_s$s record=true
-  done; done
+      dataset=social-proc-$d split=test seed=0 out=results/pointnav_${d}_s0
+    for s in 0 1; do
+      falcon-eval policy=outputs/ref_falcon_tiny/seed0/checkpoints/policy_000300.pt name=Falcon-tiny \
+        dataset=social-proc-$d split=test seed=$s out=results/falcon_${d}_s$s record=true
+    done
+  done
 fi
 if [[ $stage == all || $stage == report ]]; then
   falcon-report table results --out results/report
