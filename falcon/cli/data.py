@@ -8,11 +8,8 @@ taking the parsed args and returning an exit code.
 from __future__ import annotations
 
 import argparse
-import importlib
-import logging
-import sys
 
-from falcon.errors import FalconInputError
+from falcon.cli import subcommands
 
 # Modules that contribute subcommands, in the order they appear in --help.
 SUBCOMMAND_MODULES: list[str] = [
@@ -24,21 +21,12 @@ SUBCOMMAND_MODULES: list[str] = [
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="falcon-data", description="Scenes, episodes and datasets for Falcon.")
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for name in SUBCOMMAND_MODULES:
-        importlib.import_module(name).register(sub)
-    return parser
+    return subcommands.build_parser("falcon-data", "Scenes, episodes and datasets for Falcon.", SUBCOMMAND_MODULES)
 
 
 def main(argv: list[str] | None = None) -> int:
-    logging.basicConfig(level=logging.INFO, format="%(message)s")
-    args = build_parser().parse_args(argv)
-    try:
-        return int(args.func(args) or 0)
-    except FalconInputError as err:
-        print(f"falcon-data {args.command}: error: {err}", file=sys.stderr)
-        return 2
+    """Console entry point (``falcon-data = falcon.cli.data:main``)."""
+    return subcommands.run(build_parser(), argv)
 
 
 if __name__ == "__main__":

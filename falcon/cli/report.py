@@ -11,11 +11,8 @@ subcommand::
 from __future__ import annotations
 
 import argparse
-import importlib
-import logging
-import sys
 
-from falcon.errors import FalconInputError
+from falcon.cli import subcommands
 
 # Modules that contribute subcommands, in the order they appear in --help.
 SUBCOMMAND_MODULES: list[str] = [
@@ -26,22 +23,12 @@ SUBCOMMAND_MODULES: list[str] = [
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="falcon-report", description="Tables and figures from Falcon runs.")
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for name in SUBCOMMAND_MODULES:
-        importlib.import_module(name).register(sub)
-    return parser
+    return subcommands.build_parser("falcon-report", "Tables and figures from Falcon runs.", SUBCOMMAND_MODULES)
 
 
 def main(argv: list[str] | None = None) -> int:
     """Console entry point (``falcon-report = falcon.cli.report:main``)."""
-    logging.basicConfig(level=logging.INFO, format="%(message)s")
-    args = build_parser().parse_args(argv)
-    try:
-        return int(args.func(args) or 0)
-    except FalconInputError as err:
-        print(f"falcon-report {args.command}: error: {err}", file=sys.stderr)
-        return 2
+    return subcommands.run(build_parser(), argv)
 
 
 if __name__ == "__main__":
