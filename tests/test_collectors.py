@@ -16,17 +16,26 @@ import pytest
 import torch
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
+from trainer_helpers import tiny_config
+from worker_envs import WORKER_PID, make_pid_env
 
 from falcon import keys
 from falcon.cli.train import CONF_DIR
 from falcon.errors import FalconInputError
 from falcon.trainer.build import build_training
-from falcon.trainer.collectors import SeededWorkerEnv, local_devices, worker_env_factories
-from falcon.trainer.config import CollectorConfig, register_configs, to_train_config, validate_config
+from falcon.trainer.collectors import (
+    SeededWorkerEnv,
+    local_devices,
+    worker_env_factories,
+)
+from falcon.trainer.config import (
+    CollectorConfig,
+    register_configs,
+    to_train_config,
+    validate_config,
+)
 from falcon.trainer.loggers import read_metrics
 from falcon.trainer.ppo_loop import PPOTrainer
-from trainer_helpers import tiny_config
-from worker_envs import WORKER_PID, make_pid_env
 
 BACKENDS = sorted(p.stem for p in (CONF_DIR / "collector").glob("*.yaml"))
 

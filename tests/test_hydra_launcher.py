@@ -23,7 +23,7 @@ def test_two_tiny_jobs_through_the_joblib_launcher(tmp_path):
     sweep = tmp_path / "sweep"
     cmd = [sys.executable, "-m", "falcon.cli.train", "-m", "hydra/launcher=joblib", "hydra.launcher.n_jobs=2",
            "experiment=quickstart", "seed=0,1", *TINY, f"env.data_dir={tmp_path / 'data'}", f"hydra.sweep.dir={sweep}"]
-    run = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    run = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=600, check=False)
     assert run.returncode == 0, run.stderr[-3000:]
     assert "Joblib.Parallel(n_jobs=2" in run.stdout + run.stderr  # the launcher, not Hydra's sequential default
     launcher = OmegaConf.load(sweep / "multirun.yaml").hydra.launcher

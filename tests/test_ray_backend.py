@@ -11,15 +11,15 @@ from pathlib import Path
 import pytest
 import torch
 from tensordict import TensorDict
-
-from falcon.trainer.loggers import read_metrics
-from falcon.trainer.ppo_loop import PPOTrainer
 from trainer_helpers import tiny_config
 from worker_envs import WORKER_PID, make_pid_env
 
+from falcon.trainer.collectors import CollectorFailure
+from falcon.trainer.loggers import read_metrics
+from falcon.trainer.ppo_loop import PPOTrainer
+from falcon.trainer.ray_backend import ensure_ray
+
 ray = pytest.importorskip("ray")
-from falcon.trainer.collectors import CollectorFailure  # noqa: E402
-from falcon.trainer.ray_backend import ensure_ray  # noqa: E402
 
 TESTS = Path(__file__).resolve().parent
 

@@ -5,11 +5,10 @@ from __future__ import annotations
 import os
 
 import torch
+from fake_socialnav_env import make_fake_env
 from tensordict import TensorDictBase
 from torchrl.data import Unbounded
 from torchrl.envs import Transform
-
-from fake_socialnav_env import make_fake_env
 
 WORKER_PID = "worker_pid"
 

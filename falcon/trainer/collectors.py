@@ -240,7 +240,7 @@ class WorkerCollection(abc.ABC):
         self._lost = reason
         try:
             self._shutdown()
-        except Exception as err:  # the dead worker can make the shutdown fail too; go on regardless
+        except Exception as err:  # noqa: BLE001 (the dead worker can make the shutdown fail too; go on regardless)
             log.warning("shutting the failed collector down raised %r", err)
             self.collector = self._iterator = None
 
