@@ -24,7 +24,8 @@ from fake_socialnav_env import FakeSocialNavEnv
 
 EXPERIMENTS = sorted(str(p.relative_to(CONF_DIR / "experiment").with_suffix("")) for p in (CONF_DIR / "experiment").rglob("*.yaml"))
 GROUP_SCHEMAS = {"env": EnvConfig, "reward": RewardConfig, "model": schema.ModelConfig, "aux": schema.AuxConfig,
-                 "trainer": schema.TrainerConfig, "logger": schema.LoggerConfig, "viz": schema.VizConfig}
+                 "trainer": schema.TrainerConfig, "logger": schema.LoggerConfig, "viz": schema.VizConfig,
+                 "collector": schema.CollectorConfig}
 ABLATIONS = {"pointnav", "count", "pos", "traj", "scp", "spm", "falcon", "proximity"}
 
 

@@ -24,6 +24,7 @@ from pathlib import Path
 from omegaconf import DictConfig
 
 from falcon.errors import FalconInputError
+from falcon.trainer.collectors import CollectorFailure
 
 log = logging.getLogger("falcon.cli.train")
 
@@ -68,6 +69,9 @@ def _task(cfg: DictConfig) -> None:
     except FalconInputError as err:
         print(f"falcon-train: error: {err}", file=sys.stderr)
         sys.exit(2)
+    except CollectorFailure as err:  # workers kept dying: a full checkpoint was written, resume=true continues
+        print(f"falcon-train: error: {err}", file=sys.stderr)
+        sys.exit(3)
     print(format_summary(summary), flush=True)
 
 
