@@ -330,9 +330,9 @@ def run(quick: bool) -> str:
         f"Peak RSS (VmHWM) of a fresh process building and stepping the B = {BATCH} env: {rss_text}; "
         f"{max(RESOLUTIONS)}² with `MALLOC_MMAP_THRESHOLD_=1048576`: {rss_mmap:.2f} GiB. The difference is glibc "
         "heap fragmentation, not live data: TorchRL builds the transformed env's specs at the first reset by cloning "
-        "the output spec once per transform and per parent lookup (~250 clones with this stack), and each clone of "
-        "the `Bounded` depth spec first materialises full-batch low/high tensors (B x r² x 8 bytes) before they are "
-        "stripped to one sample's; freed, those blocks stay in the heap. The working set after that reset is ~0.8 GiB.",
+        "the output spec once per transform and per parent lookup (~250 clones with this stack); the depth spec is "
+        "`Unbounded` so that those clones do not materialise full-batch low/high tensors (a `Bounded` one peaked at "
+        "2.8 GiB at 256²). The working set after that reset is ~0.8 GiB.",
     ])
 
 
