@@ -75,6 +75,23 @@ class AuxLoss(LossModule):
             mask = value if mask is None else mask & value
         return mask
 
+    def _masked_human_targets(self, td: TensorDictBase, event_dims: int):
+        """Prediction, target and (*batch, M) validity of a per-human regression head.
+
+        ``event_dims`` counts the trailing dims after the human axis (1 for (M, 2),
+        2 for (M, H, 2)). Absent slots may hold anything (even NaN): they are
+        replaced by the detached prediction before any arithmetic, else 0 * NaN
+        poisons the gradient even though ``where`` drops the value.
+        """
+        pred = td.get(self.tensor_keys.prediction)
+        target = td.get(self.tensor_keys.target).to(pred.dtype)
+        valid = td.get(self.tensor_keys.human_mask).to(torch.bool)
+        step = self._step_mask(td, pred.shape[: -(event_dims + 1)])
+        if step is not None:
+            valid = valid & step.unsqueeze(-1)
+        target = torch.where(valid[(...,) + (None,) * event_dims], target, pred.detach())
+        return pred, target, valid
+
 
 def masked_mean(values: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
     """Mean of ``values`` where ``mask`` holds; 0.0 (still in the graph) when nothing is selected.

@@ -102,15 +102,7 @@ class PositionLoss(AuxLoss):
         human_mask: NestedKey = keys.HUMAN_MASK
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        pred = tensordict.get(self.tensor_keys.prediction)
-        target = tensordict.get(self.tensor_keys.target).to(pred.dtype)
-        valid = tensordict.get(self.tensor_keys.human_mask).to(torch.bool)
-        step = self._step_mask(tensordict, pred.shape[:-2])
-        if step is not None:
-            valid = valid & step.unsqueeze(-1)
-        # Absent slots may hold anything (even NaN): clear them before any arithmetic,
-        # else 0 * NaN poisons the gradient even though where() drops the value.
-        target = torch.where(valid.unsqueeze(-1), target, pred.detach())
+        pred, target, valid = self._masked_human_targets(tensordict, event_dims=1)
         loss = masked_mean((pred - target).pow(2), valid.unsqueeze(-1))
         with torch.no_grad():
             error = masked_mean(torch.linalg.vector_norm(pred - target, dim=-1), valid)
@@ -162,13 +154,7 @@ class TrajectoryLoss(AuxLoss):
         human_mask: NestedKey = keys.HUMAN_MASK
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        pred = tensordict.get(self.tensor_keys.prediction)
-        target = tensordict.get(self.tensor_keys.target).to(pred.dtype)
-        valid = tensordict.get(self.tensor_keys.human_mask).to(torch.bool)
-        step = self._step_mask(tensordict, pred.shape[:-3])
-        if step is not None:
-            valid = valid & step.unsqueeze(-1)
-        target = torch.where(valid[..., None, None], target, pred.detach())  # see PositionLoss
+        pred, target, valid = self._masked_human_targets(tensordict, event_dims=2)
         loss = masked_mean((pred - target).pow(2), valid[..., None, None])
         with torch.no_grad():
             dist = torch.linalg.vector_norm(pred - target, dim=-1)  # (*batch, M, H)
