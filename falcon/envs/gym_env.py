@@ -95,10 +95,9 @@ class SocialNavGymEnv(gym.Env):
     def step(self, action):
         if not self.action_space.contains(int(action)):
             raise FalconInputError(f"action {action!r} outside 0..{NUM_ACTIONS - 1}", path=ENV_ID, field="action")
-        sim, cfg = self.sim, self.sim.cfg
+        sim = self.sim
         sim.step(np.array([int(action)]))
-        reward = float(-cfg.pointnav_progress * sim.geodesic_delta[0] - cfg.pointnav_slack
-                       + cfg.pointnav_success * sim.success[0])
+        reward = float(sim.pointnav_reward()[0])
         return self._obs(), reward, bool(sim.terminated[0]), bool(sim.truncated[0]), self._info()
 
     def close(self) -> None:

@@ -255,6 +255,12 @@ class SocialNavSimulator:
         fut = self.to_robot_frame(self.crowd.futures(self.horizon, self.cfg.dt))
         return np.where(self.crowd.mask[:, :, None, None], fut, 0.0)
 
+    def pointnav_reward(self) -> np.ndarray:
+        """(B,) float32 SPEC §4 R_pointnav of the last step with the ``env.pointnav_*`` weights."""
+        cfg = self.cfg
+        return (-cfg.pointnav_progress * self.geodesic_delta - cfg.pointnav_slack
+                + cfg.pointnav_success * self.success).astype(np.float32)
+
     def episode_metrics(self) -> dict[str, np.ndarray]:
         values = self.metrics.values(self.success)
         values["episode_index"] = self.episode_index.copy()

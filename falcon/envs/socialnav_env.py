@@ -104,11 +104,8 @@ class SocialNavEnv(EnvBase):
         self.sim.step(action)
         out = self._observation()
         sim = self.sim
-        reward = np.zeros(sim.num_envs, np.float32)
-        if self.pointnav_reward:
-            cfg = sim.cfg  # SPEC §4 R_pointnav, for users who want it without the transform stack
-            reward = (-cfg.pointnav_progress * sim.geodesic_delta - cfg.pointnav_slack
-                      + cfg.pointnav_success * sim.success).astype(np.float32)
+        # SPEC §4 R_pointnav for users who want it without the transform stack; else 0 (transforms add the terms)
+        reward = sim.pointnav_reward() if self.pointnav_reward else np.zeros(sim.num_envs, np.float32)
         out.set(keys.REWARD, torch.from_numpy(reward).unsqueeze(-1))
         out.set("terminated", torch.from_numpy(sim.terminated.copy()).unsqueeze(-1))
         out.set("truncated", torch.from_numpy(sim.truncated.copy()).unsqueeze(-1))
