@@ -2,3 +2,4 @@
 # Schema: falcon/trainer/config.py (ModelConfig); sizes: falcon/modules/variants.py.
 variant: falcon_mini  # tiny | falcon_mini | falcon
 overrides: {}  # PolicyVariant fields to change; on the command line: +model.overrides.hidden_size=256
+precision: fp32  # depth-encoder compute: fp32 | bf16 (bfloat16 autocast, fp32 weights; 2x faster on CPUs with AMX)

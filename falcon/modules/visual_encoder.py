@@ -17,6 +17,12 @@ get padded 3×3 convs with strides 2, 2, 1 instead (:data:`CNN_LAYERS_SMALL`).
 
 Both accept any number of leading batch dims (``(B, ...)`` steps and
 ``(B, T, ...)`` sequences).
+
+Speed (neither changes the function computed): the ResNet's convs whose output
+map has at most 4 cells run as one dense GEMM (:mod:`falcon.modules.small_map_conv`;
+the last stage at 64² depth), and :func:`set_encoder_precision` with ``"bf16"``
+runs the encoder's convs and matmuls under bfloat16 autocast (fp32 weights and
+output; on CPUs with AMX this is what makes the ResNet fast, see BENCHMARKS.md).
 """
 
 from __future__ import annotations
@@ -26,9 +32,14 @@ from torch import nn
 
 from falcon.errors import FalconInputError
 from falcon.modules.resnet import make_resnet
+from falcon.modules.small_map_conv import use_small_map_convs
 from falcon.modules.variants import PolicyVariant
 
-__all__ = ["ResNetDepthEncoder", "SimpleCNNDepthEncoder", "make_depth_encoder", "CNN_LAYERS", "CNN_LAYERS_SMALL"]
+__all__ = ["ResNetDepthEncoder", "SimpleCNNDepthEncoder", "make_depth_encoder", "set_encoder_precision", "PRECISIONS",
+           "CNN_LAYERS", "CNN_LAYERS_SMALL"]
+
+#: compute precisions of the depth encoder: autocast dtype per name (None: plain fp32)
+PRECISIONS = {"fp32": None, "bf16": torch.bfloat16}
 
 #: (out_channels, kernel, stride, padding) of the small CNN's conv layers
 CNN_LAYERS = ((32, 8, 4, 0), (64, 4, 2, 0), (32, 3, 1, 0))
@@ -53,6 +64,8 @@ class _DepthEncoderBase(nn.Module):
             raise FalconInputError(f"depth {height}x{width} is too small to pool 2x", field="avg_pool")
         #: convert images to channels-last before the convs (faster on some CPUs/GPUs)
         self.channels_last = False
+        #: a key of PRECISIONS: the dtype the convs and matmuls run in (set_encoder_precision)
+        self.precision = "fp32"
 
     def _images(self, depth: torch.Tensor) -> tuple[torch.Tensor, torch.Size]:
         lead = depth.shape[:-3]
@@ -60,6 +73,13 @@ class _DepthEncoderBase(nn.Module):
         if self.channels_last:
             x = x.contiguous(memory_format=torch.channels_last)
         return self.pool(x), lead
+
+    def _features(self, x: torch.Tensor) -> torch.Tensor:
+        dtype = PRECISIONS[self.precision]
+        if dtype is None:
+            return self._net(x)
+        with torch.autocast(x.device.type, dtype=dtype):
+            return self._net(x).float()
 
 
 class ResNetDepthEncoder(_DepthEncoderBase):
@@ -76,6 +96,7 @@ class ResNetDepthEncoder(_DepthEncoderBase):
         groups: int = 16,
         avg_pool: bool = False,
         compressed_features: int = 2048,
+        small_map_convs: bool = True,
     ):
         super().__init__(in_channels, height, width, avg_pool)
         self.backbone = make_resnet(resnet_depth, in_channels, base_planes, groups)
@@ -89,11 +110,15 @@ class ResNetDepthEncoder(_DepthEncoderBase):
         self.feature_shape = (channels, sh, sw)
         self.fc = nn.Sequential(nn.Flatten(), nn.Linear(channels * sh * sw, hidden_size), nn.ReLU(inplace=True))
         self.out_features = hidden_size
+        if small_map_convs:
+            use_small_map_convs(self, torch.zeros(1, in_channels, height, width))
+
+    def _net(self, x: torch.Tensor) -> torch.Tensor:
+        return self.fc(self.compression(self.backbone(x)))
 
     def forward(self, depth: torch.Tensor) -> torch.Tensor:
         x, lead = self._images(depth)
-        x = self.fc(self.compression(self.backbone(x)))
-        return x.reshape(*lead, self.out_features)
+        return self._features(x).reshape(*lead, self.out_features)
 
 
 class SimpleCNNDepthEncoder(_DepthEncoderBase):
@@ -113,9 +138,12 @@ class SimpleCNNDepthEncoder(_DepthEncoderBase):
         self.fc = nn.Sequential(nn.Flatten(), nn.Linear(c * h * w, hidden_size), nn.ReLU(inplace=True))
         self.out_features = hidden_size
 
+    def _net(self, x: torch.Tensor) -> torch.Tensor:
+        return self.fc(self.convs(x))
+
     def forward(self, depth: torch.Tensor) -> torch.Tensor:
         x, lead = self._images(depth)
-        return self.fc(self.convs(x)).reshape(*lead, self.out_features)
+        return self._features(x).reshape(*lead, self.out_features)
 
 
 def make_depth_encoder(variant: PolicyVariant, depth_shape: tuple[int, ...]) -> ResNetDepthEncoder | SimpleCNNDepthEncoder:
@@ -129,3 +157,18 @@ def make_depth_encoder(variant: PolicyVariant, depth_shape: tuple[int, ...]) -> 
             variant.avg_pool, variant.compressed_features,
         )
     return SimpleCNNDepthEncoder(c, h, w, variant.hidden_size, variant.avg_pool)
+
+
+def set_encoder_precision(module: nn.Module, precision: str) -> int:
+    """Sets the compute precision of every depth encoder inside ``module``; returns how many.
+
+    ``precision`` is a key of :data:`PRECISIONS` (``fp32`` or ``bf16``); weights
+    stay fp32 and so do the encoder's outputs, so the recurrent core, heads and
+    losses are unchanged and checkpoints load either way.
+    """
+    if precision not in PRECISIONS:
+        raise FalconInputError(f"unknown precision {precision!r}; accepted: {list(PRECISIONS)}", field="model.precision")
+    encoders = [m for m in module.modules() if isinstance(m, _DepthEncoderBase)]
+    for m in encoders:
+        m.precision = precision
+    return len(encoders)

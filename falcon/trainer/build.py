@@ -120,10 +120,12 @@ def build_training(cfg: TrainConfig, env_factory: EnvFactory | None = None) -> T
     """Builds env, networks, aux heads, loss and optimizer (the config is assumed validated)."""
     from falcon.losses.socialnav_ppo import SocialNavLoss
     from falcon.modules.actor_critic import build_policy
+    from falcon.modules.visual_encoder import set_encoder_precision
 
     device = torch.device(cfg.trainer.device)
     env = build_env(cfg.env, cfg.reward, cfg.seed, env_factory)
     net = build_policy(env.observation_spec, env.action_spec, cfg.model.variant, **dict(cfg.model.overrides)).to(device)
+    set_encoder_precision(net.network, cfg.model.precision)
     env = with_policy_transforms(env, net)
     log.info("policy %s: %.2f M parameters", net.variant.name, sum(p.numel() for p in net.parameters()) / 1e6)
     aux_heads, aux = build_aux(cfg, env, net.variant.hidden_size)

@@ -30,6 +30,7 @@ class ModelConfig:
 
     variant: str = "falcon_mini"  # tiny | falcon_mini | falcon (falcon/modules/variants.py)
     overrides: dict = field(default_factory=dict)  # PolicyVariant fields to change, e.g. {hidden_size: 256}
+    precision: str = "fp32"  # depth-encoder compute: fp32 | bf16 (autocast, fp32 weights; fast on CPUs with AMX)
 
 
 @dataclass
@@ -196,12 +197,15 @@ def validate_config(cfg: TrainConfig) -> TrainConfig:
     from falcon.envs.transforms.stack import build_reward_transforms
     from falcon.modules.aux_heads import AUX_HEAD_NAMES
     from falcon.modules.variants import get_variant
+    from falcon.modules.visual_encoder import PRECISIONS
 
     if not isinstance(cfg.name, str) or not cfg.name:
         raise _bad("name", cfg.name, "a non-empty experiment name (choose experiment=...)")
     cfg.env.validate()
     build_reward_transforms(cfg.reward)  # checks every weight
     get_variant(cfg.model.variant, **dict(cfg.model.overrides))
+    if cfg.model.precision not in PRECISIONS:
+        raise _bad("model.precision", cfg.model.precision, f"one of {list(PRECISIONS)}")
     heads = list(cfg.aux.heads)
     unknown = [h for h in heads if h not in AUX_HEAD_NAMES]
     if unknown or len(set(heads)) != len(heads):

@@ -1,0 +1,142 @@
+"""Convolutions over tiny feature maps run as one dense matrix product.
+
+The last ResNet stage at 64² depth works on 2×2 maps (4×4 at 128²). There a
+3×3 convolution is better written as what it is: a dense linear map from the
+``C·h·w`` input values to the ``O·oh·ow`` outputs whose matrix repeats the
+kernel's taps (zero where a tap falls in the padding). oneDNN's convolutions
+are tuned for large maps; on 2×2 maps with a batch of 1,024 their backward pass
+(measured on this project's 2-core Xeon with AMX, bf16) is 5–6× slower than
+the single GEMM, which is also what autocast runs on the AMX tiles.
+
+:class:`SmallMapConv2d` is an ``nn.Conv2d`` (same parameters, same state-dict
+keys, checkpoints load either way) that takes the dense path when its input has
+exactly the spatial size it was built for and falls back to ``F.conv2d``
+otherwise. Without gradients (rollouts, evaluation) the dense matrix is cached
+until the weight changes (its version counter moves with every optimizer step
+or ``load_state_dict``). :func:`use_small_map_convs` swaps the convs of a
+network whose output map is small enough, found by one probe forward.
+
+>>> import torch
+>>> conv = SmallMapConv2d(8, 4, kernel_size=3, padding=1, bias=False, input_hw=(2, 2))
+>>> x = torch.randn(64, 8, 2, 2)
+>>> torch.allclose(conv(x), torch.nn.functional.conv2d(x, conv.weight, padding=1), atol=1e-5)
+True
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+__all__ = ["SmallMapConv2d", "use_small_map_convs", "dense_tap_index", "MAX_OUTPUT_CELLS", "MIN_FP32_BATCH"]
+
+#: largest output map (oh·ow cells) that takes the dense path; measured: 2×2 outputs gain 2–6×, 4×4 lose
+MAX_OUTPUT_CELLS = 4
+#: in plain fp32 the dense path pays off from this batch size on (at 16 oneDNN's conv is faster); under autocast always
+MIN_FP32_BATCH = 64
+
+
+def dense_tap_index(input_hw: tuple[int, int], kernel: tuple[int, int], stride: tuple[int, int],
+                    padding: tuple[int, int]) -> tuple[torch.Tensor, tuple[int, int]]:
+    """For each (output cell, input cell) pair, the kernel tap joining them, or ``kh·kw`` (no tap).
+
+    Returns the ``(oh·ow, h·w)`` long tensor and the output size ``(oh, ow)``.
+    """
+    (h, w), (kh, kw), (sh, sw), (ph, pw) = input_hw, kernel, stride, padding
+    oh, ow = (h + 2 * ph - kh) // sh + 1, (w + 2 * pw - kw) // sw + 1
+    qi, qj = torch.meshgrid(torch.arange(oh), torch.arange(ow), indexing="ij")
+    pi, pj = torch.meshgrid(torch.arange(h), torch.arange(w), indexing="ij")
+    ki = pi.reshape(1, -1) - (qi.reshape(-1, 1) * sh - ph)  # (Q, P) tap row joining q and p
+    kj = pj.reshape(1, -1) - (qj.reshape(-1, 1) * sw - pw)
+    valid = (ki >= 0) & (ki < kh) & (kj >= 0) & (kj < kw)
+    return torch.where(valid, ki * kw + kj, kh * kw), (oh, ow)
+
+
+class SmallMapConv2d(nn.Conv2d):
+    """``nn.Conv2d`` that runs as one dense GEMM on inputs of size ``input_hw`` (see the module docstring).
+
+    Groups and dilation other than 1 are not supported on the dense path (they
+    use ``F.conv2d``); nor is a non-zero padding mode.
+    """
+
+    def __init__(self, *args, input_hw: tuple[int, int], **kwargs):
+        super().__init__(*args, **kwargs)
+        self.input_hw = (int(input_hw[0]), int(input_hw[1]))
+        self.dense_ok = self.groups == 1 and self.dilation == (1, 1) and self.padding_mode == "zeros" \
+            and isinstance(self.padding, tuple)
+        index, self.output_hw = dense_tap_index(self.input_hw, self.kernel_size, self.stride, self.padding) \
+            if self.dense_ok else (torch.zeros(0, dtype=torch.long), (0, 0))
+        self.register_buffer("tap_index", index, persistent=False)
+        self._cache: tuple[tuple, torch.Tensor] | None = None
+
+    @classmethod
+    def from_conv(cls, conv: nn.Conv2d, input_hw: tuple[int, int]) -> "SmallMapConv2d":
+        """A copy of ``conv`` (sharing its parameters) with the dense path for ``input_hw`` inputs."""
+        new = cls(conv.in_channels, conv.out_channels, conv.kernel_size, conv.stride, conv.padding, conv.dilation,
+                  conv.groups, conv.bias is not None, conv.padding_mode, input_hw=input_hw,
+                  device=conv.weight.device, dtype=conv.weight.dtype)
+        new.weight = conv.weight
+        new.bias = conv.bias
+        return new
+
+    def dense_weight(self) -> torch.Tensor:
+        """The ``(O·oh·ow, C·h·w)`` matrix of the convolution over ``input_hw`` maps (differentiable in the weight)."""
+        o, c = self.out_channels, self.in_channels
+        taps = F.pad(self.weight.reshape(o, c, -1), (0, 1))  # (O, C, kh·kw + 1): the last tap is zero
+        dense = taps[:, :, self.tap_index]  # (O, C, Q, P)
+        return dense.permute(0, 2, 1, 3).reshape(o * self.tap_index.shape[0], c * self.tap_index.shape[1])
+
+    def _cached_dense_weight(self) -> torch.Tensor:
+        autocast = torch.is_autocast_enabled(self.weight.device.type)
+        dtype = torch.get_autocast_dtype(self.weight.device.type) if autocast else self.weight.dtype
+        w = self.weight.detach()
+        key = (w.data_ptr(), w._version, dtype, float(w.reshape(-1)[::61].sum()))
+        if self._cache is None or self._cache[0] != key:
+            self._cache = (key, self.dense_weight().to(dtype))
+        return self._cache[1]
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if not self.dense_ok or x.dim() != 4 or tuple(x.shape[-2:]) != self.input_hw \
+                or (x.shape[0] < MIN_FP32_BATCH and not torch.is_autocast_enabled(x.device.type)):
+            return super().forward(x)
+        if torch.is_grad_enabled() and self.weight.requires_grad:
+            self._cache = None
+            dense = self.dense_weight()
+        else:
+            dense = self._cached_dense_weight()
+        y = torch.matmul(x.reshape(x.shape[0], -1), dense.t())  # autocast (if on) casts both to its dtype
+        y = y.view(x.shape[0], self.out_channels, *self.output_hw)
+        if self.bias is not None:
+            y = y + self.bias.view(1, -1, 1, 1).to(y.dtype)
+        return y
+
+
+def use_small_map_convs(net: nn.Module, example: torch.Tensor, max_output_cells: int = MAX_OUTPUT_CELLS) -> int:
+    """Swap every ``nn.Conv2d`` in ``net`` whose output map has ``<= max_output_cells`` cells for a :class:`SmallMapConv2d`.
+
+    The map sizes come from one forward of ``example`` (a batch of one input
+    is enough). Parameters are shared, not copied, so the state dict and the
+    optimizer see the same tensors. Returns how many convs were swapped.
+    """
+    sizes: dict[str, tuple[tuple[int, int], tuple[int, int]]] = {}
+    hooks = [m.register_forward_hook(lambda mod, inp, out, name=name: sizes.__setitem__(name, (tuple(inp[0].shape[-2:]),
+                                                                                                 tuple(out.shape[-2:]))))
+             for name, m in net.named_modules() if type(m) is nn.Conv2d]
+    try:
+        with torch.no_grad():
+            net(example)
+    finally:
+        for h in hooks:
+            h.remove()
+    swapped = 0
+    for name, (in_hw, out_hw) in sizes.items():
+        conv = net.get_submodule(name)
+        if out_hw[0] * out_hw[1] > max_output_cells or conv.groups != 1 or conv.dilation != (1, 1) \
+                or conv.padding_mode != "zeros" or not isinstance(conv.padding, tuple):
+            continue
+        parent_name, _, attr = name.rpartition(".")
+        parent = net.get_submodule(parent_name) if parent_name else net
+        setattr(parent, attr, SmallMapConv2d.from_conv(conv, in_hw))
+        swapped += 1
+    return swapped

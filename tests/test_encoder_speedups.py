@@ -1,0 +1,137 @@
+"""The encoder's speed paths compute the same function: dense small-map convs, channels-last max-pool, bf16 autocast."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from falcon.errors import FalconInputError
+from falcon.modules.resnet import ChannelsLastMaxPool2d
+from falcon.modules.small_map_conv import MIN_FP32_BATCH, SmallMapConv2d, dense_tap_index, use_small_map_convs
+from falcon.modules.visual_encoder import ResNetDepthEncoder, set_encoder_precision
+
+CASES = [  # (in, out, kernel, stride, padding, input side, bias)
+    (8, 4, 3, 1, 1, 2, False),
+    (6, 5, 3, 2, 1, 4, True),
+    (4, 7, 3, 2, 1, 3, False),
+    (5, 3, 1, 2, 0, 4, False),
+    (3, 2, 3, 1, 0, 3, True),
+]
+
+
+@pytest.mark.parametrize("cin,cout,k,s,p,side,bias", CASES)
+def test_dense_path_matches_conv2d_values_and_gradients(cin, cout, k, s, p, side, bias):
+    torch.manual_seed(0)
+    conv = SmallMapConv2d(cin, cout, k, stride=s, padding=p, bias=bias, input_hw=(side, side))
+    x = torch.randn(MIN_FP32_BATCH, cin, side, side, requires_grad=True)
+    x_ref = x.detach().clone().requires_grad_()
+    y = conv(x)
+    y_ref = F.conv2d(x_ref, conv.weight, conv.bias, stride=s, padding=p)
+    assert y.shape == y_ref.shape
+    assert torch.allclose(y, y_ref, atol=1e-5)
+    g = torch.randn_like(y)
+    (wg,) = torch.autograd.grad((y * g).sum(), [conv.weight], retain_graph=True)
+    (wg_ref,) = torch.autograd.grad((y_ref * g).sum(), [conv.weight], retain_graph=True)
+    assert torch.allclose(wg, wg_ref, atol=1e-4)
+    (xg,) = torch.autograd.grad((y * g).sum(), [x])
+    (xg_ref,) = torch.autograd.grad((y_ref * g).sum(), [x_ref])
+    assert torch.allclose(xg, xg_ref, atol=1e-5)
+
+
+def test_tap_index_counts_every_kernel_tap_inside_the_map():
+    index, (oh, ow) = dense_tap_index((2, 2), (3, 3), (1, 1), (1, 1))
+    assert (oh, ow) == (2, 2)
+    # with a 3x3 kernel every output cell of a 2x2 map sees all four input cells, each through a different tap
+    assert (index < 9).all()
+    assert all(len(set(row.tolist())) == 4 for row in index)
+    index, _ = dense_tap_index((4, 4), (3, 3), (2, 2), (1, 1))
+    assert ((index < 9).sum(dim=1) == torch.tensor([4, 6, 6, 9])).all()  # corner cells lose the padded taps
+
+
+def test_other_input_sizes_and_small_fp32_batches_fall_back_to_conv2d():
+    torch.manual_seed(1)
+    conv = SmallMapConv2d(4, 4, 3, padding=1, bias=False, input_hw=(2, 2))
+    for x in (torch.randn(2, 4, 5, 5), torch.randn(3, 4, 2, 2)):
+        assert torch.allclose(conv(x), F.conv2d(x, conv.weight, padding=1), atol=1e-6)
+
+
+def test_cached_dense_weight_follows_optimizer_steps_and_data_copies():
+    torch.manual_seed(2)
+    conv = SmallMapConv2d(8, 8, 3, padding=1, bias=False, input_hw=(2, 2))
+    x = torch.randn(MIN_FP32_BATCH, 8, 2, 2)
+    opt = torch.optim.Adam(conv.parameters(), lr=0.1)
+    for step in range(3):
+        with torch.no_grad():
+            assert torch.allclose(conv(x), F.conv2d(x, conv.weight, padding=1), atol=1e-5), step
+        conv(x).square().mean().backward()
+        opt.step()
+        opt.zero_grad()
+    with torch.no_grad():
+        conv(x)
+        conv.weight.data.copy_(torch.randn_like(conv.weight))  # torchrl's weight sync: no version bump
+        assert torch.allclose(conv(x), F.conv2d(x, conv.weight, padding=1), atol=1e-5)
+        conv.load_state_dict({"weight": torch.randn_like(conv.weight)})
+        assert torch.allclose(conv(x), F.conv2d(x, conv.weight, padding=1), atol=1e-5)
+
+
+def test_swap_keeps_parameters_state_dict_and_function():
+    torch.manual_seed(3)
+    plain = ResNetDepthEncoder(1, 64, 64, 32, resnet_depth=18, base_planes=16, groups=8, small_map_convs=False)
+    fast = ResNetDepthEncoder(1, 64, 64, 32, resnet_depth=18, base_planes=16, groups=8, small_map_convs=True)
+    assert list(plain.state_dict()) == list(fast.state_dict())
+    fast.load_state_dict(plain.state_dict())
+    swapped = [n for n, m in fast.named_modules() if isinstance(m, SmallMapConv2d)]
+    # 64² → 2×2 maps in the last stage: its 4 3x3 convs + the 1x1 shortcut, and the compression conv
+    assert len(swapped) == 6 and all(n.startswith(("backbone.layer4", "compression")) for n in swapped)
+    assert sum(1 for _ in fast.parameters()) == sum(1 for _ in plain.parameters())
+    depth = torch.rand(MIN_FP32_BATCH, 1, 64, 64)
+    assert torch.allclose(fast(depth), plain(depth), atol=1e-4)
+    fast(depth).sum().backward()
+    plain(depth).sum().backward()
+    for (name, a), b in zip(fast.named_parameters(), plain.parameters()):
+        assert torch.allclose(a.grad, b.grad, atol=1e-3, rtol=1e-3), name
+
+
+def test_no_swap_where_maps_stay_large():
+    net = nn.Sequential(nn.Conv2d(1, 4, 3, padding=1), nn.Conv2d(4, 4, 3, stride=2, padding=1))
+    assert use_small_map_convs(net, torch.zeros(1, 1, 8, 8)) == 0
+    assert use_small_map_convs(net, torch.zeros(1, 1, 4, 4)) == 1  # the second conv's output is 2×2
+
+
+def test_channels_last_max_pool_matches_max_pool():
+    torch.manual_seed(4)
+    x = torch.randn(3, 5, 9, 8, requires_grad=True)
+    x_ref = x.detach().clone().requires_grad_()
+    y = ChannelsLastMaxPool2d(3, 2, 1)(x)
+    y_ref = nn.MaxPool2d(3, 2, 1)(x_ref)
+    assert torch.equal(y, y_ref) and y.is_contiguous()
+    g = torch.randn_like(y)
+    (y * g).sum().backward()
+    (y_ref * g).sum().backward()
+    assert torch.equal(x.grad, x_ref.grad)
+
+
+def test_bf16_precision_stays_close_to_fp32_and_returns_fp32():
+    torch.manual_seed(5)
+    enc = ResNetDepthEncoder(1, 64, 64, 32, resnet_depth=18, base_planes=16, groups=8)
+    depth = torch.rand(4, 1, 64, 64)
+    with torch.no_grad():
+        ref = enc(depth)
+        assert set_encoder_precision(enc, "bf16") == 1
+        out = enc(depth)
+    assert out.dtype == torch.float32 and all(p.dtype == torch.float32 for p in enc.parameters())
+    assert not torch.equal(out, ref)  # it did run in bf16
+    assert (out - ref).abs().max() <= 0.05 * ref.abs().max()
+    with pytest.raises(FalconInputError, match="accepted"):
+        set_encoder_precision(enc, "fp16")
+
+
+def test_config_rejects_unknown_precision():
+    from falcon.trainer.config import TrainConfig, validate_config
+
+    cfg = TrainConfig(name="x")
+    cfg.model.precision = "half"
+    with pytest.raises(FalconInputError, match="model.precision"):
+        validate_config(cfg)
