@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from falcon.envs.crowd import DONE, REST, WALK_TO_GOAL1, WALK_TO_GOAL2, Crowd, CrowdConfig
+from falcon.envs.crowd import DONE, REST, WALK_TO_GOAL1, Crowd, CrowdConfig
 from falcon.envs.navgrid import NavGrid
 from falcon.envs.obstacles import ObstacleSet, obstacles_for_navgrid
 from falcon.errors import FalconInputError

@@ -10,7 +10,7 @@ import sys
 import numpy as np
 import pytest
 import trimesh
-from trimesh.transformations import rotation_matrix, translation_matrix
+from trimesh.transformations import rotation_matrix
 
 from falcon.envs.camera_rays import pixel_coefficients
 from falcon.envs.depth import DepthRenderer

@@ -16,7 +16,7 @@ from falcon import keys
 from falcon.errors import FalconInputError
 from falcon.modules.actor_critic import build_policy
 from falcon.modules.aux_heads import build_aux_heads
-from falcon.modules.recurrent_core import RECURRENT_STATE_C, RECURRENT_STATE_H
+from falcon.modules.recurrent_core import RECURRENT_STATE_H
 from falcon.modules.variants import VARIANTS, get_variant
 from fake_privileged_env import FakePrivilegedEnv
 from policy_specs import action_spec, observation_spec, observations, single_thread  # noqa: F401 (autouse fixture)

@@ -10,7 +10,6 @@ import torch
 from tensordict import TensorDict
 
 from falcon import keys
-from falcon.envs.config import EnvConfig
 from falcon.errors import FalconInputError
 from falcon.modules.actor_critic import build_policy
 from falcon.modules.aux_heads import build_aux_heads
