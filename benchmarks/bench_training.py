@@ -22,10 +22,12 @@ from benchmarks.common import table
 
 NUM_ENVS = 16
 HUMANS = 6
-#: (variant, depth side, torch intra-op threads); the 2-thread row shows the contention with the renderer's threads
-CASES = (("tiny", 64, 1), ("falcon_mini", 64, 1), ("falcon_mini", 64, 2), ("tiny", 128, 1), ("falcon_mini", 128, 1),
-         ("falcon", 128, 1))
-QUICK_CASES = (("tiny", 64, 1), ("falcon_mini", 64, 1))
+#: (variant, depth side, torch intra-op threads, model.precision); falcon_mini 64² fp32 on 1 thread is the
+#: configuration measured before the encoder speed work (the same-run baseline for the rows below it)
+CASES = (("tiny", 64, 1, "fp32"), ("falcon_mini", 64, 1, "fp32"), ("falcon_mini", 64, 2, "fp32"),
+         ("falcon_mini", 64, 2, "bf16"), ("tiny", 128, 2, "fp32"), ("falcon_mini", 128, 2, "fp32"),
+         ("falcon_mini", 128, 2, "bf16"), ("falcon", 128, 2, "bf16"))
+QUICK_CASES = (("tiny", 64, 1, "fp32"), ("falcon_mini", 64, 1, "fp32"), ("falcon_mini", 64, 2, "bf16"))
 TARGET = ("falcon_mini", 64, 300.0)
 
 
@@ -37,12 +39,14 @@ def _env_cfg(resolution: int):
                      extra={"num_scenes": 2, "episodes_per_scene": 20, "sampler": {"population": bins}})
 
 
-def _train_cfg(variant: str, resolution: int, rollout: int, updates: int, threads: int | None = 1):
+def _train_cfg(variant: str, resolution: int, rollout: int, updates: int, threads: int | None = 1,
+               precision: str = "fp32"):
     from falcon.trainer.config import TrainConfig
 
     cfg = TrainConfig(name=f"bench_{variant}_{resolution}")
     cfg.env = _env_cfg(resolution)
     cfg.model.variant = variant
+    cfg.model.precision = precision
     cfg.aux.heads = ["count", "position", "trajectory"]
     cfg.trainer.rollout_length = rollout
     cfg.trainer.total_frames = NUM_ENVS * rollout * updates
@@ -71,12 +75,13 @@ def env_only_fps(resolution: int, steps: int, repeats: int = 3) -> float:
     return statistics.median(rates)
 
 
-def training_breakdown(variant: str, resolution: int, rollout: int, updates: int, threads: int) -> dict[str, float]:
+def training_breakdown(variant: str, resolution: int, rollout: int, updates: int, threads: int,
+                       precision: str = "fp32") -> dict[str, float]:
     """Median per-update frames/s and time split over ``updates`` updates after one warm-up update."""
     from falcon.trainer.ppo_loop import PPOTrainer
 
     with tempfile.TemporaryDirectory() as run_dir:
-        trainer = PPOTrainer(_train_cfg(variant, resolution, rollout, updates + 1, threads), run_dir)
+        trainer = PPOTrainer(_train_cfg(variant, resolution, rollout, updates + 1, threads, precision), run_dir)
         trainer.train_step()  # warm-up: first collector, allocator, lazy inits
         rows = [trainer.train_step() for _ in range(updates)]
         trainer._close_collector()
@@ -91,15 +96,16 @@ def run(quick: bool) -> str:
     torch.set_num_threads(1)
     baseline = {res: env_only_fps(res, env_steps) for res in sorted({c[1] for c in cases})}
     rows, target_fps = [], None
-    for variant, res, threads in cases:
-        b = training_breakdown(variant, res, rollout, updates, threads)
+    for variant, res, threads, precision in cases:
+        b = training_breakdown(variant, res, rollout, updates, threads, precision)
         parts = [b["time/env_s"], b["time/policy_forward_s"], b["time/gae_s"], b["time/update_s"]]
         total = sum(parts)
-        rows.append([variant, f"{res}²", threads, f"{b['fps/total']:.0f}", f"{baseline[res]:.0f}"]
+        rows.append([variant, f"{res}²", threads, precision, f"{b['fps/total']:.0f}", f"{baseline[res]:.0f}"]
                     + [f"{p:.2f} ({100 * p / total:.0f}%)" for p in parts])
-        if (variant, res) == TARGET[:2]:
-            target_fps = max(target_fps or 0.0, b["fps/total"])
-    head = ["variant", "depth", "torch threads", "train frames/s", "env-only frames/s (baseline)", "env s", "policy fwd s", "GAE s",
+        if (variant, res) == TARGET[:2] and b["fps/total"] > (target_fps or (0.0, ""))[0]:
+            target_fps = (b["fps/total"], f"{threads} torch thread(s), {precision}")
+    head = ["variant", "depth", "torch threads", "encoder precision", "train frames/s", "env-only frames/s (baseline)",
+            "env s", "policy fwd s", "GAE s",
             "update s"]
     lines = [
         "## Training throughput (end-to-end PPO)",
@@ -111,6 +117,7 @@ def run(quick: bool) -> str:
         table(head, rows),
     ]
     if target_fps is not None:
-        verdict = "meets" if target_fps >= TARGET[2] else "misses"
-        lines += ["", f"Target: falcon_mini at 64² >= {TARGET[2]:.0f} frames/s; measured {target_fps:.0f} ({verdict})."]
+        verdict = "meets" if target_fps[0] >= TARGET[2] else "misses"
+        lines += ["", f"Target: falcon_mini at 64² >= {TARGET[2]:.0f} frames/s; best measured {target_fps[0]:.0f} "
+                      f"with {target_fps[1]} ({verdict})."]
     return "\n".join(lines)

@@ -135,3 +135,11 @@ def test_config_rejects_unknown_precision():
     cfg.model.precision = "half"
     with pytest.raises(FalconInputError, match="model.precision"):
         validate_config(cfg)
+
+
+def test_grouped_conv_keeps_the_conv2d_path():
+    torch.manual_seed(6)
+    conv = SmallMapConv2d(4, 4, 3, padding=1, groups=2, bias=False, input_hw=(2, 2))
+    assert not conv.dense_ok
+    x = torch.randn(MIN_FP32_BATCH, 4, 2, 2)
+    assert torch.allclose(conv(x), F.conv2d(x, conv.weight, padding=1, groups=2), atol=1e-6)

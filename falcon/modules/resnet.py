@@ -96,13 +96,15 @@ class Bottleneck(nn.Module):
 class ChannelsLastMaxPool2d(nn.MaxPool2d):
     """``nn.MaxPool2d`` computed in channels-last memory, output in the input's layout.
 
-    PyTorch's CPU max-pool over contiguous NCHW maps is slow (measured at 64²
-    depth, ResNet stem output 32×32×32: 4.3× slower forward than channels-last,
-    1.2× over forward + backward); the result is identical.
+    PyTorch's CPU max-pool over contiguous NCHW maps is slow: at 64² depth
+    (ResNet stem output 32×32×32) its forward is 4.3× slower than channels-last.
+    With gradients the two layout conversions eat the gain (the backward is
+    slower in channels-last), so this applies to no-grad forwards (rollouts,
+    evaluation) only. The result is identical either way.
     """
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        if x.dim() != 4 or x.is_contiguous(memory_format=torch.channels_last):
+        if x.dim() != 4 or torch.is_grad_enabled() or x.is_contiguous(memory_format=torch.channels_last):
             return super().forward(x)
         return super().forward(x.contiguous(memory_format=torch.channels_last)).contiguous()
 

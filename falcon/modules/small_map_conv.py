@@ -66,8 +66,10 @@ class SmallMapConv2d(nn.Conv2d):
         self.dense_ok = self.groups == 1 and self.dilation == (1, 1) and self.padding_mode == "zeros" \
             and isinstance(self.padding, tuple)
         index, self.output_hw = dense_tap_index(self.input_hw, self.kernel_size, self.stride, self.padding) \
-            if self.dense_ok else (torch.zeros(0, dtype=torch.long), (0, 0))
-        self.register_buffer("tap_index", index, persistent=False)
+            if self.dense_ok else (torch.zeros(0, 0, dtype=torch.long), (0, 0))
+        kk = self.kernel_size[0] * self.kernel_size[1]
+        onehot = torch.nn.functional.one_hot(index, kk + 1)[..., :kk].permute(2, 0, 1).float()  # (k, Q, P)
+        self.register_buffer("tap_onehot", onehot, persistent=False)
         self._cache: tuple[tuple, torch.Tensor] | None = None
 
     @classmethod
@@ -81,11 +83,16 @@ class SmallMapConv2d(nn.Conv2d):
         return new
 
     def dense_weight(self) -> torch.Tensor:
-        """The ``(O·oh·ow, C·h·w)`` matrix of the convolution over ``input_hw`` maps (differentiable in the weight)."""
+        """The ``(O·oh·ow, C·h·w)`` matrix of the convolution over ``input_hw`` maps (differentiable in the weight).
+
+        ``W[o, q, c, p] = sum_k w[o, c, k] · T[k, q, p]`` with the fixed 0/1
+        tap tensor ``T`` (one contraction; its backward is one too, where a
+        gather's would be a slow scatter-add).
+        """
         o, c = self.out_channels, self.in_channels
-        taps = F.pad(self.weight.reshape(o, c, -1), (0, 1))  # (O, C, kh·kw + 1): the last tap is zero
-        dense = taps[:, :, self.tap_index]  # (O, C, Q, P)
-        return dense.permute(0, 2, 1, 3).reshape(o * self.tap_index.shape[0], c * self.tap_index.shape[1])
+        taps = self.tap_onehot.to(self.weight.dtype)
+        dense = torch.einsum("ock,kqp->oqcp", self.weight.reshape(o, c, -1), taps)
+        return dense.reshape(o * taps.shape[1], c * taps.shape[2])
 
     def _cached_dense_weight(self) -> torch.Tensor:
         autocast = torch.is_autocast_enabled(self.weight.device.type)
