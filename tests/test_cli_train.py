@@ -66,3 +66,12 @@ def test_bad_config_exits_2_with_one_line(tmp_path, data_dir):
     lines = [line for line in bad.stderr.strip().splitlines() if line.strip()]
     assert lines[-1].startswith("falcon-train: error:") and "model.variant" in lines[-1] and "falcon_mini" in lines[-1]
     assert "Traceback" not in bad.stderr
+
+
+def test_help_without_an_experiment_lists_the_experiments_and_groups(tmp_path):
+    out = subprocess.run([sys.executable, "-m", "falcon.cli.train", "--help"], cwd=tmp_path, capture_output=True,
+                         text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    for name in ("quickstart", "pointnav_pretrain", "ablation/falcon", "ablation/proximity", "model: falcon | falcon_mini | tiny"):
+        assert name in out.stdout
+    assert "Traceback" not in out.stderr

@@ -75,12 +75,34 @@ def _task(cfg: DictConfig) -> None:
     print(format_summary(summary), flush=True)
 
 
+def experiment_names(conf_dir: Path = CONF_DIR) -> list[str]:
+    """The shipped experiments, as ``experiment=`` takes them (``quickstart``, ``ablation/falcon``, ...)."""
+    root = conf_dir / "experiment"
+    return sorted(str(p.relative_to(root).with_suffix("")) for p in root.rglob("*.yaml"))
+
+
+def usage() -> str:
+    """``falcon-train --help`` before an experiment is chosen: the examples, the experiments and the config groups."""
+    groups = {d.name: sorted(p.stem for p in d.glob("*.yaml")) for d in sorted(CONF_DIR.iterdir())
+              if d.is_dir() and d.name != "experiment"}
+    lines = [__doc__.strip(), "", "experiments (experiment=NAME):"]
+    lines += [f"  {name}" for name in experiment_names()]
+    lines += ["", "config groups (GROUP=OPTION):"]
+    lines += [f"  {group}: {' | '.join(options)}" for group, options in groups.items()]
+    lines += ["", "falcon-train experiment=NAME --help   shows that run's whole config, every key commented in conf/."]
+    return "\n".join(lines)
+
+
 def main() -> None:
     """Console entry point (``falcon-train = falcon.cli.train:main``)."""
     import hydra
 
     from falcon.trainer.config import register_configs
 
+    args = sys.argv[1:]
+    if any(a in ("-h", "--help") for a in args) and not any(a.startswith("experiment=") for a in args):
+        print(usage())
+        return
     register_configs()
     hydra.main(config_path=str(CONF_DIR), config_name="config", version_base="1.3")(_task)()
 
