@@ -177,3 +177,28 @@ def test_bad_head_config_raises():
         build_aux_heads(["count", "crystal_ball"], LATENT)
     with pytest.raises(FalconInputError, match="num_heads"):
         build_aux_heads(["count"], LATENT, hidden_size=10, num_heads=4)
+
+
+@pytest.mark.parametrize("bidirectional,layers", [(False, 1), (True, 1), (True, 2)])
+def test_sequence_head_lstm_matches_torch_lstm_per_episode(bidirectional, layers):
+    """The unpacked LSTM path equals ``nn.LSTM`` run on each episode segment alone (values and gradients)."""
+    from falcon.modules.sequence_head import EpisodeSequenceHead
+
+    torch.manual_seed(0)
+    head = EpisodeSequenceHead(5, 3, hidden_size=4, lstm_layers=layers, bidirectional=bidirectional, num_heads=2)
+    x = torch.randn(3, 9, 5, requires_grad=True)
+    is_init = torch.zeros(3, 9, dtype=torch.bool)
+    is_init[0, 4] = is_init[1, 1] = is_init[1, 7] = True  # segments of 4+5, 1+6+2 and 9 steps
+    seg = EpisodeSegments.from_is_init(is_init)
+    padded = seg.pad(x)
+    got = head._bidirectional(padded, seg) if bidirectional else head.lstm(padded)[0]
+    for n, length in enumerate(seg.lengths.tolist()):
+        ref = head.lstm(padded[n:n + 1, :length])[0][0]  # the segment alone, no padding
+        assert torch.allclose(got[n, :length], ref, atol=1e-6), (n, length)
+    weights = torch.randn_like(got) * seg.valid()[..., None]
+    (g_got,) = torch.autograd.grad((got * weights).sum(), [head.lstm.weight_hh_l0])
+    ref_total = sum((head.lstm(padded[n:n + 1, :k])[0][0] * weights[n, :k]).sum()
+                    for n, k in enumerate(seg.lengths.tolist()))
+    (g_ref,) = torch.autograd.grad(ref_total, [head.lstm.weight_hh_l0])
+    assert torch.allclose(g_got, g_ref, atol=1e-5)
+    assert not any(name.startswith("_layer_runners") for name, _ in head.named_parameters())

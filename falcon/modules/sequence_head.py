@@ -5,9 +5,13 @@ Every auxiliary head (count, position, trajectory, risk, compass) is one
 ``(B, T)`` batch it:
 
 1. cuts each row into episode segments at ``is_init`` (:mod:`~falcon.modules.segments`);
-2. runs its LSTM over each segment from a zero state (packed, so a
-   bidirectional LSTM's backward pass starts at the episode's last step in the
-   batch, not in the next episode);
+2. runs its LSTM over each segment from a zero state, with segments padded
+   at their end: a forward direction never reads the padding before a valid
+   step, and a bidirectional LSTM's reverse direction runs forward over each
+   segment flipped in place (so it starts at the episode's last step in the
+   batch, not in the padding or the next episode). No packed sequences: on CPU
+   those take PyTorch's step-by-step path, 4-6x slower than the fused one
+   (measured, trajectory-head sizes; BENCHMARKS.md);
 3. applies :class:`~falcon.modules.attention.EpisodeSelfAttention` inside each
    segment, with a residual connection and LayerNorm;
 4. maps every step through a 2-layer MLP.
@@ -26,7 +30,7 @@ from __future__ import annotations
 
 import torch
 from torch import nn
-from torch.nn.utils.rnn import pack_padded_sequence, pad_packed_sequence
+from torch.func import functional_call
 
 from falcon.modules.attention import EpisodeSelfAttention
 from falcon.modules.segments import EpisodeSegments
@@ -60,6 +64,10 @@ class EpisodeSequenceHead(nn.Module):
         super().__init__()
         self.in_features, self.out_features = in_features, out_features
         self.lstm = nn.LSTM(in_features, hidden_size, num_layers=lstm_layers, batch_first=True, bidirectional=bidirectional)
+        # one-layer forward LSTMs that run the bidirectional LSTM's layers with its parameters (functional_call);
+        # kept out of the module tree so the state dict and the optimizer see only self.lstm
+        self._layer_runners = [nn.LSTM(in_features if i == 0 else 2 * hidden_size, hidden_size, batch_first=True)
+                               for i in range(lstm_layers)] if bidirectional else []
         width = hidden_size * (2 if bidirectional else 1)
         self.attention = EpisodeSelfAttention(width, num_heads, causal=not bidirectional if causal is None else causal)
         self.norm = nn.LayerNorm(width)
@@ -76,9 +84,30 @@ class EpisodeSequenceHead(nn.Module):
         is_init = is_init.reshape(x.shape[0], x.shape[1])
         seg = EpisodeSegments.from_is_init(is_init)
         padded = seg.pad(x)
-        packed = pack_padded_sequence(padded, seg.lengths, batch_first=True, enforce_sorted=False)
-        h, _ = self.lstm(packed)
-        h, _ = pad_packed_sequence(h, batch_first=True, total_length=seg.max_length)
+        h = self._bidirectional(padded, seg) if self.lstm.bidirectional else self.lstm(padded)[0]
         h = self.norm(h + self.attention(h, seg.valid()))
         y = seg.unpad(self.mlp(h)).reshape(*lead, self.out_features)
         return y.squeeze(-2) if single else y
+
+    def _bidirectional(self, padded: torch.Tensor, seg: EpisodeSegments) -> torch.Tensor:
+        """The bidirectional stacked LSTM over end-padded segments, each direction from a zero state at its episode end."""
+        steps = torch.arange(seg.max_length, device=padded.device)
+        lengths = seg.lengths.to(padded.device)[:, None]
+        flip = torch.where(steps[None, :] < lengths, lengths - 1 - steps[None, :], steps[None, :])  # (N, L), an involution
+        h = padded
+        for layer, runner in enumerate(self._layer_runners):
+            runner.to(device=h.device, dtype=h.dtype)
+            outputs = []
+            for suffix, reverse in (("", False), ("_reverse", True)):
+                params = {f"{name}_l0": getattr(self.lstm, f"{name}_l{layer}{suffix}")
+                          for name in ("weight_ih", "weight_hh", "bias_ih", "bias_hh")}
+                inp = _gather_steps(h, flip) if reverse else h
+                out = functional_call(runner, params, (inp,))[0]
+                outputs.append(_gather_steps(out, flip) if reverse else out)
+            h = torch.cat(outputs, dim=-1)
+        return h
+
+
+def _gather_steps(x: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
+    """``x[n, index[n, t]]`` for an ``(N, L, F)`` tensor and an ``(N, L)`` index."""
+    return x.gather(1, index[..., None].expand(-1, -1, x.shape[-1]))
