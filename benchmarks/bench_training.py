@@ -8,6 +8,13 @@ env stepping, the policy forward during collection, GAE and the PPO update
 same run is the env alone stepped with random actions: the ceiling that
 training could reach if learning were free. Target (issue 6): ``falcon_mini``
 at 64² >= 300 frames/s on this machine.
+
+Rows differ in torch intra-op threads (the renderer always uses every core)
+and in ``model.precision`` (bf16: the depth encoder under bfloat16 autocast).
+Every row already has the precision-neutral speed paths (dense GEMM for the
+last ResNet stage, channels-last rollout max-pool, unpacked aux-head LSTMs);
+the numbers from before them are in the git history of BENCHMARKS.md
+(falcon_mini 64², fp32, 1 thread: 109 frames/s on the idle machine).
 """
 
 from __future__ import annotations
