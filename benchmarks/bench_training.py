@@ -13,8 +13,8 @@ Rows differ in torch intra-op threads (the renderer always uses every core)
 and in ``model.precision`` (bf16: the depth encoder under bfloat16 autocast).
 Every row already has the precision-neutral speed paths (dense GEMM for the
 last ResNet stage, channels-last rollout max-pool, unpacked aux-head LSTMs);
-the numbers from before them are in the git history of BENCHMARKS.md
-(falcon_mini 64², fp32, 1 thread: 109 frames/s on the idle machine).
+before them, ``training_breakdown`` gave falcon_mini 64² fp32 109 frames/s
+on 1 thread and 190 on 2 (idle machine, rollout 64, 2026-12-13).
 """
 
 from __future__ import annotations
