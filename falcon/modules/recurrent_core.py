@@ -106,12 +106,13 @@ class RecurrentTrunk(TensorDictModuleBase):
         return self.encoder_module.module
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        self.encoder_module(tensordict)
-        try:
-            self.lstm(tensordict)
-        finally:
-            tensordict.pop(TRUNK_FEATURES[0], None)
-        return tensordict
+        features = self.encoder_module.module(*(tensordict.get(k) for k in self.encoder_module.in_keys))
+        # the LSTM module reshapes every entry it is given: hand it its own keys only, not the
+        # whole env tensordict (depth and the privileged keys cost ~4 ms a step at B = 16 otherwise)
+        sub = tensordict.select(*(k for k in self.lstm.in_keys if k != TRUNK_FEATURES), strict=False)
+        sub.set(TRUNK_FEATURES, features)
+        self.lstm(sub)
+        return tensordict.update(sub.select(*self.lstm.out_keys))
 
     def make_primer(self):
         """A fresh ``TensorDictPrimer`` for the recurrent state (one per env it is appended to)."""
