@@ -1,15 +1,14 @@
 #!/usr/bin/env bash
 # The CPU reference run recorded in RESULTS.md: PointNav pretraining, Falcon fine-tuning
 # (tiny model, 64² depth), and Table I for A*, ORCA, PointNav and Falcon on both datasets.
-# Run from an empty folder; outputs/ and results/ are written there.
+# Run from an empty folder; outputs/ and results/ are written there. Training uses one core
+# (one torch thread, one ray-casting thread) so that the other stays free for evaluation.
 set -euo pipefail
-COMMON="model=tiny env.resolution=64 env.num_envs=8 trainer.rollout_length=64 trainer.num_threads=1 trainer.validation.episodes=50"
+COMMON="model=tiny env.resolution=64 env.num_envs=8 trainer.rollout_length=64 trainer.num_threads=1 env.renderer_threads=1 trainer.validation.episodes=50"
 stage="${1:-all}"
 if [[ $stage == all || $stage == train ]]; then
-  falcon-train experiment=pointnav_pretrain $COMMON trainer.lr=1e-3 trainer.total_frames=400000 name=ref_pointnav_tiny
-  # The recorded run was started with total_frames=250000 and stopped after update 307; RESULTS.md
-  # evaluates its checkpoint policy_000300.pt (153,600 frames), which this shorter run writes as well.
-  falcon-train experiment=ablation/falcon $COMMON trainer.lr=5e-4 trainer.total_frames=153600 name=ref_falcon_tiny \
+  falcon-train experiment=pointnav_pretrain $COMMON trainer.lr=1e-3 trainer.total_frames=800000 name=ref_pointnav_tiny
+  falcon-train experiment=ablation/falcon $COMMON trainer.lr=5e-4 trainer.total_frames=1228800 name=ref_falcon_tiny \
     init_from=outputs/ref_pointnav_tiny/seed0/checkpoints/policy_final.pt
 fi
 if [[ $stage == all || $stage == baselines ]]; then
@@ -19,14 +18,12 @@ if [[ $stage == all || $stage == baselines ]]; then
   done; done
 fi
 if [[ $stage == all || $stage == learned ]]; then
-  for d in home hall; do  # the recorded run: PointNav on seed 0, Falcon on seeds 0 and 1 (time budget)
+  for s in 0 1 2; do for d in home hall; do
     falcon-eval policy=outputs/ref_pointnav_tiny/seed0/checkpoints/policy_final.pt name=PointNav-tiny \
-      dataset=social-proc-$d split=test seed=0 out=results/pointnav_${d}_s0
-    for s in 0 1; do
-      falcon-eval policy=outputs/ref_falcon_tiny/seed0/checkpoints/policy_000300.pt name=Falcon-tiny \
-        dataset=social-proc-$d split=test seed=$s out=results/falcon_${d}_s$s record=true
-    done
-  done
+      dataset=social-proc-$d split=test seed=$s out=results/pointnav_${d}_s$s
+    falcon-eval policy=outputs/ref_falcon_tiny/seed0/checkpoints/policy_final.pt name=Falcon-tiny \
+      dataset=social-proc-$d split=test seed=$s out=results/falcon_${d}_s$s record=true
+  done; done
 fi
 if [[ $stage == all || $stage == report ]]; then
   falcon-report table results --out results/report
