@@ -8,8 +8,8 @@ For ``tiny``, ``falcon_mini`` and ``falcon`` at 64² and 128² depth:
   episode starts inside, trunk once + actor and critic heads, backward;
   once more with the three SPM heads on the same latent (Falcon's training step).
 
-Baselines in the same run: the default (NCHW, eager) layout against
-channels-last images and weights; and, for the forward pass, one intra-op
+Baselines in the same run: the default (NCHW, eager, fp32) against
+channels-last images and weights and against the bf16 encoder; and, for the forward pass, one intra-op
 thread (the main table's setting) against torch's default thread count. On
 the shared 2-core machine two threads oversubscribe the cores as soon as
 anything else runs (measured up to ~50× slower), and a collector's env
@@ -29,6 +29,7 @@ from falcon import keys
 from falcon.modules.actor_critic import build_policy
 from falcon.modules.aux_heads import SPM_HEADS, build_aux_heads
 from falcon.modules.param_count import numel
+from falcon.modules.visual_encoder import set_encoder_precision
 
 VARIANTS = ("tiny", "falcon_mini", "falcon")
 SIZES = (64, 128)
@@ -142,6 +143,10 @@ def _run(quick: bool, default_threads: int) -> str:
                 res["fwd", layout] = fwd_batch / median_seconds(_forward(net, step_td), repeats, warmup)
                 res["bwd", layout] = n_seq / median_seconds(_forward_backward(net, seq_td), repeats, warmup)
             _set_channels_last(net, False)
+            set_encoder_precision(net.network, "bf16")
+            res["fwd", "bf16"] = fwd_batch / median_seconds(_forward(net, step_td), repeats, warmup)
+            res["bwd", "bf16"] = n_seq / median_seconds(_forward_backward(net, seq_td), repeats, warmup)
+            set_encoder_precision(net.network, "fp32")
             res["spm"] = n_seq / median_seconds(_forward_backward(net, seq_td, heads), repeats, warmup)
             if variant == "tiny" and size == 64:
                 tiny64 = res["fwd", "nchw"]
@@ -155,6 +160,8 @@ def _run(quick: bool, default_threads: int) -> str:
                     f"{res['bwd', 'nchw']:,.0f}",
                     f"{res['bwd', 'channels_last']:,.0f} ({res['bwd', 'channels_last'] / res['bwd', 'nchw']:.2f}×)",
                     f"{res['spm']:,.0f}",
+                    f"{res['fwd', 'bf16']:,.0f} ({res['fwd', 'bf16'] / res['fwd', 'nchw']:.2f}×)",
+                    f"{res['bwd', 'bf16']:,.0f} ({res['bwd', 'bf16'] / res['bwd', 'nchw']:.2f}×)",
                 ]
             )
     header = [
@@ -166,6 +173,8 @@ def _run(quick: bool, default_threads: int) -> str:
         "fwd+bwd samples/s (NCHW)",
         "fwd+bwd channels-last (vs NCHW)",
         "fwd+bwd + SPM heads",
+        "fwd bf16 encoder (vs fp32)",
+        "fwd+bwd bf16 encoder (vs fp32)",
     ]
     verdict = "meets" if tiny64 is not None and tiny64 >= TARGET_TINY_FWD else "misses"
     thread_rows = _thread_rows(fwd_batch, repeats, warmup, VARIANTS[:1] if quick else VARIANTS, default_threads)
@@ -177,7 +186,8 @@ def _run(quick: bool, default_threads: int) -> str:
         "trunk once + actor and critic heads + backward; the last column adds the count, position and trajectory heads. "
         f"Samples/s = steps processed per second, median of {repeats} after {warmup} warm-up; "
         f"torch {torch.__version__}, 1 intra-op thread, CPU, float32. "
-        "Baseline in the same run: NCHW eager against channels-last images and weights.\n\n"
+        "Baselines in the same run: NCHW eager fp32 against channels-last images and weights, and against "
+        "`model.precision=bf16` (the depth encoder under bfloat16 autocast).\n\n"
         + table(header, rows)
         + f"\n\nThreads baseline (forward, batch {fwd_batch}): one intra-op thread against torch's default "
         f"({default_threads}) on this machine.\n\n"
