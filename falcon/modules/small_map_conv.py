@@ -9,9 +9,9 @@ are tuned for large maps; on 2×2 maps with a batch of 1,024 their backward pass
 the single GEMM, which is also what autocast runs on the AMX tiles.
 
 :class:`SmallMapConv2d` is an ``nn.Conv2d`` (same parameters, same state-dict
-keys, checkpoints load either way) that takes the dense path when its input has
-exactly the spatial size it was built for and falls back to ``F.conv2d``
-otherwise. Without gradients (rollouts, evaluation) the dense matrix is cached
+keys, checkpoints load either way) that takes the dense path on the CPU when
+its input has exactly the spatial size it was built for and falls back to
+``F.conv2d`` otherwise (on GPUs cuDNN handles small maps well). Without gradients (rollouts, evaluation) the dense matrix is cached
 until the weight changes (its version counter moves with every optimizer step
 or ``load_state_dict``). :func:`use_small_map_convs` swaps the convs of a
 network whose output map is small enough, found by one probe forward.
@@ -104,7 +104,7 @@ class SmallMapConv2d(nn.Conv2d):
         return self._cache[1]
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        if not self.dense_ok or x.dim() != 4 or tuple(x.shape[-2:]) != self.input_hw \
+        if not self.dense_ok or x.dim() != 4 or x.device.type != "cpu" or tuple(x.shape[-2:]) != self.input_hw \
                 or (x.shape[0] < MIN_FP32_BATCH and not torch.is_autocast_enabled(x.device.type)):
             return super().forward(x)
         if torch.is_grad_enabled() and self.weight.requires_grad:
