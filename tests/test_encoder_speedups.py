@@ -143,3 +143,12 @@ def test_grouped_conv_keeps_the_conv2d_path():
     assert not conv.dense_ok
     x = torch.randn(MIN_FP32_BATCH, 4, 2, 2)
     assert torch.allclose(conv(x), F.conv2d(x, conv.weight, padding=1, groups=2), atol=1e-6)
+
+
+def test_module_examples_run():
+    import doctest
+
+    import falcon.modules.small_map_conv as small_map_conv
+
+    result = doctest.testmod(small_map_conv)
+    assert result.attempted > 0 and result.failed == 0
