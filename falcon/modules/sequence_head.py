@@ -65,9 +65,10 @@ class EpisodeSequenceHead(nn.Module):
         self.in_features, self.out_features = in_features, out_features
         self.lstm = nn.LSTM(in_features, hidden_size, num_layers=lstm_layers, batch_first=True, bidirectional=bidirectional)
         # one-layer forward LSTMs that run the bidirectional LSTM's layers with its parameters (functional_call);
-        # kept out of the module tree so the state dict and the optimizer see only self.lstm
-        self._layer_runners = [nn.LSTM(in_features if i == 0 else 2 * hidden_size, hidden_size, batch_first=True)
-                               for i in range(lstm_layers)] if bidirectional else []
+        # on the meta device (they hold no weights of their own) and out of the module tree, so the state dict
+        # and the optimizer see only self.lstm
+        self._layer_runners = [nn.LSTM(in_features if i == 0 else 2 * hidden_size, hidden_size, batch_first=True,
+                                       device="meta") for i in range(lstm_layers)] if bidirectional else []
         width = hidden_size * (2 if bidirectional else 1)
         self.attention = EpisodeSelfAttention(width, num_heads, causal=not bidirectional if causal is None else causal)
         self.norm = nn.LayerNorm(width)
@@ -96,7 +97,6 @@ class EpisodeSequenceHead(nn.Module):
         flip = torch.where(steps[None, :] < lengths, lengths - 1 - steps[None, :], steps[None, :])  # (N, L), an involution
         h = padded
         for layer, runner in enumerate(self._layer_runners):
-            runner.to(device=h.device, dtype=h.dtype)
             outputs = []
             for suffix, reverse in (("", False), ("_reverse", True)):
                 params = {f"{name}_l0": getattr(self.lstm, f"{name}_l{layer}{suffix}")

@@ -29,7 +29,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-__all__ = ["SmallMapConv2d", "use_small_map_convs", "dense_tap_index", "MAX_OUTPUT_CELLS", "MIN_FP32_BATCH"]
+__all__ = ["SmallMapConv2d", "use_small_map_convs", "dense_supported", "dense_tap_index", "MAX_OUTPUT_CELLS", "MIN_FP32_BATCH"]
 
 #: largest output map (oh·ow cells) that takes the dense path; measured: 2×2 outputs gain 2–6×, 4×4 lose
 MAX_OUTPUT_CELLS = 4
@@ -53,6 +53,11 @@ def dense_tap_index(input_hw: tuple[int, int], kernel: tuple[int, int], stride: 
     return torch.where(valid, ki * kw + kj, kh * kw), (oh, ow)
 
 
+def dense_supported(conv: nn.Conv2d) -> bool:
+    """Whether the dense path can run ``conv``: no groups, no dilation, zero padding given as sizes."""
+    return conv.groups == 1 and conv.dilation == (1, 1) and conv.padding_mode == "zeros" and isinstance(conv.padding, tuple)
+
+
 class SmallMapConv2d(nn.Conv2d):
     """``nn.Conv2d`` that runs as one dense GEMM on inputs of size ``input_hw`` (see the module docstring).
 
@@ -63,12 +68,11 @@ class SmallMapConv2d(nn.Conv2d):
     def __init__(self, *args, input_hw: tuple[int, int], **kwargs):
         super().__init__(*args, **kwargs)
         self.input_hw = (int(input_hw[0]), int(input_hw[1]))
-        self.dense_ok = self.groups == 1 and self.dilation == (1, 1) and self.padding_mode == "zeros" \
-            and isinstance(self.padding, tuple)
+        self.dense_ok = dense_supported(self)
         index, self.output_hw = dense_tap_index(self.input_hw, self.kernel_size, self.stride, self.padding) \
             if self.dense_ok else (torch.zeros(0, 0, dtype=torch.long), (0, 0))
         kk = self.kernel_size[0] * self.kernel_size[1]
-        onehot = torch.nn.functional.one_hot(index, kk + 1)[..., :kk].permute(2, 0, 1).float()  # (k, Q, P)
+        onehot = F.one_hot(index, kk + 1)[..., :kk].permute(2, 0, 1).float()  # (k, Q, P)
         self.register_buffer("tap_onehot", onehot, persistent=False)
         self._cache: tuple[tuple, torch.Tensor] | None = None
 
@@ -139,8 +143,7 @@ def use_small_map_convs(net: nn.Module, example: torch.Tensor, max_output_cells:
     swapped = 0
     for name, (in_hw, out_hw) in sizes.items():
         conv = net.get_submodule(name)
-        if out_hw[0] * out_hw[1] > max_output_cells or conv.groups != 1 or conv.dilation != (1, 1) \
-                or conv.padding_mode != "zeros" or not isinstance(conv.padding, tuple):
+        if out_hw[0] * out_hw[1] > max_output_cells or not dense_supported(conv):
             continue
         parent_name, _, attr = name.rpartition(".")
         parent = net.get_submodule(parent_name) if parent_name else net
