@@ -9,12 +9,18 @@ same run is the env alone stepped with random actions: the ceiling that
 training could reach if learning were free. Target (issue 6): ``falcon_mini``
 at 64² >= 300 frames/s on this machine.
 
-Rows differ in torch intra-op threads (the renderer always uses every core)
-and in ``model.precision`` (bf16: the depth encoder under bfloat16 autocast).
-Every row already has the precision-neutral speed paths (dense GEMM for the
-last ResNet stage, channels-last rollout max-pool, unpacked aux-head LSTMs);
-before them, ``training_breakdown`` gave falcon_mini 64² fp32 109 frames/s
-on 1 thread and 190 on 2 (idle machine, rollout 64, 2026-12-13).
+Rows differ in torch intra-op threads (the renderer always uses every core),
+in ``model.precision`` (bf16: the depth encoder under bfloat16 autocast) and in
+``collector.backend``: ``local`` steps the env and the policy in the trainer's
+process; ``multiprocess`` collects with 2 worker processes (8 sub-envs each,
+one torch thread each, the policy copy beside each env), so env stepping and
+the B = 8 policy forwards of the two halves run on both cores at once, and the
+learner (2 threads) does the update. Every row has the precision-neutral speed
+paths (dense GEMM for the last ResNet stage's 3×3 convs, the stem's max-pool in
+channels-last memory with the ReLU after it, aux-head LSTMs over episode
+segments grouped by length); before them, ``training_breakdown`` gave
+falcon_mini 64² fp32 109 frames/s on 1 thread and 190 on 2 (idle machine,
+rollout 64, 2026-12-13).
 """
 
 from __future__ import annotations
@@ -29,12 +35,16 @@ from benchmarks.common import table
 
 NUM_ENVS = 16
 HUMANS = 6
-#: (variant, depth side, torch intra-op threads, model.precision); falcon_mini 64² fp32 on 1 thread is the
-#: configuration measured before the encoder speed work (the same-run baseline for the rows below it)
-CASES = (("tiny", 64, 1, "fp32"), ("falcon_mini", 64, 1, "fp32"), ("falcon_mini", 64, 2, "fp32"),
-         ("falcon_mini", 64, 2, "bf16"), ("tiny", 128, 2, "fp32"), ("falcon_mini", 128, 2, "fp32"),
-         ("falcon_mini", 128, 2, "bf16"), ("falcon", 128, 2, "bf16"))
-QUICK_CASES = (("tiny", 64, 1, "fp32"), ("falcon_mini", 64, 1, "fp32"), ("falcon_mini", 64, 2, "bf16"))
+#: (variant, depth side, torch intra-op threads, model.precision, collector.backend); falcon_mini 64² fp32 local
+#: on 1 thread is the default configuration (the same-run baseline for the faster rows below it)
+CASES = (("tiny", 64, 1, "fp32", "local"), ("falcon_mini", 64, 1, "fp32", "local"),
+         ("falcon_mini", 64, 2, "fp32", "local"), ("falcon_mini", 64, 2, "bf16", "local"),
+         ("falcon_mini", 64, 2, "bf16", "multiprocess"), ("tiny", 128, 2, "fp32", "local"),
+         ("falcon_mini", 128, 2, "fp32", "local"), ("falcon_mini", 128, 2, "bf16", "multiprocess"),
+         ("falcon", 128, 2, "bf16", "multiprocess"))
+QUICK_CASES = (("tiny", 64, 1, "fp32", "local"), ("falcon_mini", 64, 1, "fp32", "local"),
+               ("falcon_mini", 64, 2, "bf16", "multiprocess"))
+WORKERS = 2  # collector.num_workers of the multiprocess rows
 TARGET = ("falcon_mini", 64, 300.0)
 
 
@@ -47,7 +57,7 @@ def _env_cfg(resolution: int):
 
 
 def _train_cfg(variant: str, resolution: int, rollout: int, updates: int, threads: int | None = 1,
-               precision: str = "fp32"):
+               precision: str = "fp32", backend: str = "local"):
     from falcon.trainer.config import TrainConfig
 
     cfg = TrainConfig(name=f"bench_{variant}_{resolution}")
@@ -61,6 +71,8 @@ def _train_cfg(variant: str, resolution: int, rollout: int, updates: int, thread
     cfg.trainer.num_threads = threads
     cfg.trainer.validation.episodes = 0
     cfg.logger.progress_bar = False
+    cfg.collector.backend = backend
+    cfg.collector.num_workers = WORKERS if backend != "local" else 1
     return cfg
 
 
@@ -83,12 +95,12 @@ def env_only_fps(resolution: int, steps: int, repeats: int = 3) -> float:
 
 
 def training_breakdown(variant: str, resolution: int, rollout: int, updates: int, threads: int,
-                       precision: str = "fp32") -> dict[str, float]:
+                       precision: str = "fp32", backend: str = "local") -> dict[str, float]:
     """Median per-update frames/s and time split over ``updates`` updates after one warm-up update."""
     from falcon.trainer.ppo_loop import PPOTrainer
 
     with tempfile.TemporaryDirectory() as run_dir:
-        trainer = PPOTrainer(_train_cfg(variant, resolution, rollout, updates + 1, threads, precision), run_dir)
+        trainer = PPOTrainer(_train_cfg(variant, resolution, rollout, updates + 1, threads, precision, backend), run_dir)
         trainer.train_step()  # warm-up: first collector, allocator, lazy inits
         rows = [trainer.train_step() for _ in range(updates)]
         trainer._close_collector()
@@ -99,27 +111,29 @@ def training_breakdown(variant: str, resolution: int, rollout: int, updates: int
 
 def run(quick: bool) -> str:
     cases = QUICK_CASES if quick else CASES
-    rollout, updates, env_steps = (16, 2, 20) if quick else (128, 3, 128)
+    rollout, updates, env_steps = (16, 2, 20) if quick else (128, 4, 128)
     torch.set_num_threads(1)
     baseline = {res: env_only_fps(res, env_steps) for res in sorted({c[1] for c in cases})}
     rows, target_fps = [], None
-    for variant, res, threads, precision in cases:
-        b = training_breakdown(variant, res, rollout, updates, threads, precision)
-        parts = [b["time/env_s"], b["time/policy_forward_s"], b["time/gae_s"], b["time/update_s"]]
-        total = sum(parts)
-        rows.append([variant, f"{res}²", threads, precision, f"{b['fps/total']:.0f}", f"{baseline[res]:.0f}"]
-                    + [f"{p:.2f} ({100 * p / total:.0f}%)" for p in parts])
+    for variant, res, threads, precision, backend in cases:
+        b = training_breakdown(variant, res, rollout, updates, threads, precision, backend)
+        collect = b["time/env_s"] + b["time/policy_forward_s"]
+        total = collect + b["time/gae_s"] + b["time/update_s"]
+        policy = f"{b['time/policy_forward_s']:.2f}" if backend == "local" else "(in the workers)"
+        rows.append([variant, f"{res}²", backend if backend == "local" else f"{backend} x{WORKERS}", threads, precision,
+                     f"{b['fps/total']:.0f}", f"{baseline[res]:.0f}", f"{collect:.2f} ({100 * collect / total:.0f}%)",
+                     policy] + [f"{p:.2f} ({100 * p / total:.0f}%)" for p in (b["time/gae_s"], b["time/update_s"])])
         if (variant, res) == TARGET[:2] and b["fps/total"] > (target_fps or (0.0, ""))[0]:
-            target_fps = (b["fps/total"], f"{threads} torch thread(s), {precision}")
-    head = ["variant", "depth", "torch threads", "encoder precision", "train frames/s", "env-only frames/s (baseline)",
-            "env s", "policy fwd s", "GAE s",
-            "update s"]
+            target_fps = (b["fps/total"], f"collector={backend}, {threads} learner torch thread(s), {precision}")
+    head = ["variant", "depth", "collector", "learner torch threads", "encoder precision", "train frames/s",
+            "env-only frames/s (baseline)", "collect s", "of which policy fwd s", "GAE s", "update s"]
     lines = [
         "## Training throughput (end-to-end PPO)",
         "",
         f"Falcon config (3 SPM heads, SocialNav reward), B = {NUM_ENVS}, {HUMANS} humans per episode, "
         f"rollout {rollout} steps, 2 epochs x 2 minibatches; medians over {updates} updates after a warm-up. "
-        "Seconds are per update; the baseline is the env alone with random actions.",
+        "Seconds are per update; the baseline is the env alone with random actions (one process). "
+        f"multiprocess: {WORKERS} worker processes, one torch thread each.",
         "",
         table(head, rows),
     ]

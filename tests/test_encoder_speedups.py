@@ -83,8 +83,9 @@ def test_swap_keeps_parameters_state_dict_and_function():
     assert list(plain.state_dict()) == list(fast.state_dict())
     fast.load_state_dict(plain.state_dict())
     swapped = [n for n, m in fast.named_modules() if isinstance(m, SmallMapConv2d)]
-    # 64² → 2×2 maps in the last stage: its 4 3x3 convs + the 1x1 shortcut, and the compression conv
-    assert len(swapped) == 6 and all(n.startswith(("backbone.layer4", "compression")) for n in swapped)
+    # 64² → 2×2 maps in the last stage: its 4 3x3 convs and the compression conv (not the 1x1 shortcut)
+    assert len(swapped) == 5 and all(n.startswith(("backbone.layer4", "compression")) for n in swapped)
+    assert not any("downsample" in n for n in swapped)
     assert sum(1 for _ in fast.parameters()) == sum(1 for _ in plain.parameters())
     depth = torch.rand(MIN_FP32_BATCH, 1, 64, 64)
     assert torch.allclose(fast(depth), plain(depth), atol=1e-4)
@@ -111,6 +112,35 @@ def test_channels_last_max_pool_matches_max_pool():
     (y * g).sum().backward()
     (y_ref * g).sum().backward()
     assert torch.equal(x.grad, x_ref.grad)
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.bfloat16])
+def test_channels_last_max_pool_ties_pick_the_same_input(dtype):
+    # after a ReLU many window values tie at 0: both layouts must send the gradient to the same element
+    torch.manual_seed(6)
+    x = torch.randint(-2, 3, (4, 6, 12, 10)).to(dtype).relu().requires_grad_()
+    x_ref = x.detach().clone().requires_grad_()
+    y, y_ref = ChannelsLastMaxPool2d(3, 2, 1)(x), nn.MaxPool2d(3, 2, 1)(x_ref)
+    g = torch.randn_like(y)
+    (y * g).sum().backward()
+    (y_ref * g).sum().backward()
+    assert torch.equal(y, y_ref) and torch.equal(x.grad, x_ref.grad)
+
+
+def test_stem_relu_after_pool_is_the_release_order():
+    # the release's stem is conv -> GN -> ReLU -> max-pool; ours pools first (cheaper), same values and gradients
+    from falcon.modules.resnet import resnet18
+
+    torch.manual_seed(7)
+    net = resnet18(1, base_planes=16, groups=8)
+    assert [k for k in net.state_dict() if k.startswith("stem")] == ["stem.0.weight", "stem.1.weight", "stem.1.bias"]
+    x = torch.rand(3, 1, 32, 32)
+    out = net.stem_relu(net.maxpool(net.stem(x)))
+    ref = F.max_pool2d(F.relu(net.stem(x)), 3, 2, 1)
+    assert torch.equal(out, ref)
+    grads = [torch.autograd.grad((y * torch.linspace(-1, 1, y.numel()).view_as(y)).sum(), net.stem[0].weight)[0]
+             for y in (net.stem_relu(net.maxpool(net.stem(x))), F.max_pool2d(F.relu(net.stem(x)), 3, 2, 1))]
+    assert torch.allclose(grads[0], grads[1], atol=1e-6)
 
 
 def test_bf16_precision_stays_close_to_fp32_and_returns_fp32():

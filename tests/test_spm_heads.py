@@ -202,3 +202,42 @@ def test_sequence_head_lstm_matches_torch_lstm_per_episode(bidirectional, layers
     (g_ref,) = torch.autograd.grad(ref_total, [head.lstm.weight_hh_l0])
     assert torch.allclose(g_got, g_ref, atol=1e-5)
     assert not any(name.startswith("_layer_runners") for name, _ in head.named_parameters())
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_segments_by_length_cover_every_step_once_with_bounded_padding(seed):
+    g = torch.Generator().manual_seed(seed)
+    is_init = torch.rand(5, 40, generator=g) < 0.25
+    seg = EpisodeSegments.from_is_init(is_init)
+    x = torch.randn(5, 40, 3, generator=g)
+    flat = x.flatten(0, 1)
+    groups = seg.by_length()
+    steps = torch.cat([s for s, _ in groups])
+    assert torch.equal(steps.sort().values, torch.arange(5 * 40))  # every step in exactly one group
+    for s, group in groups:
+        assert group.max_length < 2 * int(group.lengths.min()) or group.max_length == 1
+        assert int(group.lengths.sum()) == len(s) == int(group.valid().sum())
+        torch.testing.assert_close(group.unpad(group.pad(flat[s])), flat[s])
+
+
+@pytest.mark.parametrize("bidirectional", [False, True])
+def test_sequence_head_length_groups_equal_one_padded_batch(bidirectional):
+    """Grouping segments by length changes the cost, not the result: same outputs and gradients as padding all to the longest."""
+    from falcon.modules.sequence_head import EpisodeSequenceHead
+
+    torch.manual_seed(1)
+    head = EpisodeSequenceHead(5, 3, hidden_size=8, lstm_layers=2 if bidirectional else 1,
+                               bidirectional=bidirectional, num_heads=2)
+    x = torch.randn(4, 30, 5, requires_grad=True)
+    is_init = torch.rand(4, 30) < 0.3
+    is_init[0, 1:] = False  # one 30-step episode beside many short ones
+    seg = EpisodeSegments.from_is_init(is_init)
+    assert len(seg.by_length()) > 2
+    got = head(x, is_init)
+    ref = head._segments(seg.pad(x), seg).reshape(4, 30, 3)  # one group, padded to the longest segment
+    torch.testing.assert_close(got, ref, atol=1e-6, rtol=1e-5)
+    w = torch.randn_like(got)
+    g_got = torch.autograd.grad((got * w).sum(), [x, head.lstm.weight_ih_l0])
+    g_ref = torch.autograd.grad((ref * w).sum(), [x, head.lstm.weight_ih_l0])
+    for a, b in zip(g_got, g_ref):
+        torch.testing.assert_close(a, b, atol=1e-5, rtol=1e-4)

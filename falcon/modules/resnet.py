@@ -6,7 +6,8 @@ minibatch is a few correlated rollouts), with 32 base planes and 16 groups.
 torchvision cannot be installed beside this torch build, so the family lives
 here:
 
-- a 7×7 stride-2 stem conv + GroupNorm + ReLU, a 3×3 stride-2 max-pool;
+- a 7×7 stride-2 stem conv + GroupNorm, a 3×3 stride-2 max-pool, ReLU (the
+  release's ReLU-then-pool, reordered: the same function, see ``ResNet``);
 - four stages of :class:`BasicBlock` (ResNet-18/34) or :class:`Bottleneck`
   (ResNet-50) blocks with ``base_planes × (1, 2, 4, 8)`` planes, strides
   ``(1, 2, 2, 2)``; the stride of a bottleneck sits on its 3×3 conv, and a
@@ -29,6 +30,7 @@ from __future__ import annotations
 import math
 
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 from falcon.errors import FalconInputError
@@ -93,19 +95,46 @@ class Bottleneck(nn.Module):
         return self.relu(self.convs(x) + residual)
 
 
+class _ChannelsLastMaxPoolFunction(torch.autograd.Function):
+    """Max-pool forward in channels-last memory, backward by PyTorch's NCHW kernel from the same indices."""
+
+    @staticmethod
+    def forward(ctx, x: torch.Tensor, pool: nn.MaxPool2d) -> torch.Tensor:
+        out, indices = F.max_pool2d(x.contiguous(memory_format=torch.channels_last), pool.kernel_size, pool.stride,
+                                    pool.padding, pool.dilation, pool.ceil_mode, return_indices=True)
+        indices = indices.contiguous()  # flat h*w positions per plane: the same numbers in either layout
+        ctx.save_for_backward(x, indices)
+        ctx.pool = pool
+        return out.contiguous()
+
+    @staticmethod
+    @torch.autograd.function.once_differentiable
+    def backward(ctx, grad: torch.Tensor):
+        x, indices = ctx.saved_tensors
+        p = ctx.pool
+        pair = torch.nn.modules.utils._pair
+        grad_x = torch.ops.aten.max_pool2d_with_indices_backward(
+            grad.contiguous(), x, pair(p.kernel_size), pair(p.stride if p.stride is not None else p.kernel_size),
+            pair(p.padding), pair(p.dilation), p.ceil_mode, indices)
+        return grad_x, None
+
+
 class ChannelsLastMaxPool2d(nn.MaxPool2d):
-    """``nn.MaxPool2d`` computed in channels-last memory, output in the input's layout.
+    """``nn.MaxPool2d`` whose forward runs in channels-last memory; output in the input's layout.
 
     PyTorch's CPU max-pool over contiguous NCHW maps is slow: at 64² depth
-    (ResNet stem output 32×32×32) its forward is 4.3× slower than channels-last.
-    With gradients the two layout conversions eat the gain (the backward is
-    slower in channels-last), so this applies to no-grad forwards (rollouts,
-    evaluation) only. The result is identical either way.
+    (ResNet stem output 32×32×32, bf16) its forward is 4.5× slower than in
+    channels-last, more than the two layout copies cost. With gradients the
+    forward keeps the indices (the same flat positions in either layout) and
+    the backward is PyTorch's NCHW max-pool backward from them, so outputs and
+    gradients are identical to ``nn.MaxPool2d``'s (tested).
     """
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        if x.dim() != 4 or torch.is_grad_enabled() or x.is_contiguous(memory_format=torch.channels_last):
+        if x.dim() != 4 or self.return_indices or x.is_contiguous(memory_format=torch.channels_last):
             return super().forward(x)
+        if torch.is_grad_enabled() and x.requires_grad:
+            return _ChannelsLastMaxPoolFunction.apply(x, self)
         return super().forward(x.contiguous(memory_format=torch.channels_last)).contiguous()
 
 
@@ -142,9 +171,12 @@ class ResNet(nn.Module):
         self.stem = nn.Sequential(
             nn.Conv2d(in_channels, base_planes, kernel_size=7, stride=2, padding=3, bias=False),
             nn.GroupNorm(groups, base_planes),
-            nn.ReLU(inplace=True),
         )
         self.maxpool = ChannelsLastMaxPool2d(kernel_size=3, stride=2, padding=1)
+        # The stem's ReLU runs after the max-pool: ReLU is monotone, so relu(maxpool(x)) == maxpool(relu(x)),
+        # gradients included (both send a window's gradient to its first maximum, or nowhere when it is <= 0),
+        # on a map 4x smaller.
+        self.stem_relu = nn.ReLU(inplace=True)
         self._inplanes = base_planes
         self.layer1 = self._make_stage(block, groups, base_planes, layers[0], stride=1)
         self.layer2 = self._make_stage(block, groups, base_planes * 2, layers[1], stride=2)
@@ -173,7 +205,7 @@ class ResNet(nn.Module):
         return size
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        x = self.maxpool(self.stem(x))
+        x = self.stem_relu(self.maxpool(self.stem(x)))
         return self.layer4(self.layer3(self.layer2(self.layer1(x))))
 
 

@@ -68,9 +68,37 @@ class EpisodeSegments:
         lengths = torch.bincount(segment.reshape(-1), minlength=num_segments).cpu()
         return cls(segment, position, lengths, num_segments, int(lengths.max()))
 
+    def by_length(self) -> list[tuple[torch.Tensor, EpisodeSegments]]:
+        """The segments in groups of similar length: ``[(steps, group), ...]``, shortest group first.
+
+        Group ``k`` holds the segments of ``2^(k-1) < length <= 2^k`` steps, so
+        padding a group to its own longest segment at most doubles its steps
+        (padding every segment to the longest one of the batch can cost far
+        more: a fresh policy's episodes last a few steps, beside a few long ones).
+        ``steps`` are the group's flat step indices into ``B·T`` (row-major);
+        ``group`` is an :class:`EpisodeSegments` over those steps alone
+        (``segment``/``position`` 1-D, segments renumbered from 0), so
+        ``group.pad(x.flatten(0, 1)[steps])`` is its ``(N_k, L_k, *F)`` layout.
+        """
+        bucket = torch.ceil(torch.log2(self.lengths.double())).long()  # (N,) on CPU; length 1 -> 0
+        segment = self.segment.reshape(-1)
+        position = self.position.reshape(-1)
+        step_bucket = bucket.to(segment.device)[segment]
+        groups = []
+        for k in torch.unique(bucket).tolist():
+            members = (bucket == k).nonzero().squeeze(1)  # segment ids in this group, ascending
+            renumber = torch.full((self.num_segments,), -1, dtype=torch.long)
+            renumber[members] = torch.arange(len(members))
+            steps = (step_bucket == k).nonzero().squeeze(1)
+            lengths = self.lengths[members]
+            group = EpisodeSegments(renumber.to(segment.device)[segment[steps]], position[steps], lengths,
+                                    len(members), int(lengths.max()))
+            groups.append((steps, group))
+        return groups
+
     def pad(self, x: torch.Tensor) -> torch.Tensor:
-        """``(B, T, *F)`` -> ``(N, L, *F)``, zeros after each segment's end."""
-        out = x.new_zeros(self.num_segments, self.max_length, *x.shape[2:])
+        """``(B, T, *F)`` (or ``(S, *F)`` for 1-D ``segment``) -> ``(N, L, *F)``, zeros after each segment's end."""
+        out = x.new_zeros(self.num_segments, self.max_length, *x.shape[self.segment.dim():])
         return out.index_put((self.segment, self.position), x)
 
     def unpad(self, y: torch.Tensor) -> torch.Tensor:

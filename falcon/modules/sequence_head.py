@@ -4,9 +4,12 @@ Every auxiliary head (count, position, trajectory, risk, compass) is one
 :class:`EpisodeSequenceHead` with its own inputs and output width. Over a
 ``(B, T)`` batch it:
 
-1. cuts each row into episode segments at ``is_init`` (:mod:`~falcon.modules.segments`);
+1. cuts each row into episode segments at ``is_init`` (:mod:`~falcon.modules.segments`)
+   and groups them by length (``EpisodeSegments.by_length``: a fresh policy's
+   episodes last a few steps, so padding all to the longest would run the
+   LSTM over up to 5x more steps than there are; measured in BENCHMARKS.md);
 2. runs its LSTM over each segment from a zero state, with segments padded
-   at their end: a forward direction never reads the padding before a valid
+   at their end (within their group): a forward direction never reads the padding before a valid
    step, and a bidirectional LSTM's reverse direction runs forward over each
    segment flipped in place (so it starts at the episode's last step in the
    batch, not in the padding or the next episode). No packed sequences: on CPU
@@ -84,11 +87,22 @@ class EpisodeSequenceHead(nn.Module):
         x = x.reshape(-1, lead[-1], x.shape[-1])
         is_init = is_init.reshape(x.shape[0], x.shape[1])
         seg = EpisodeSegments.from_is_init(is_init)
-        padded = seg.pad(x)
-        h = self._bidirectional(padded, seg) if self.lstm.bidirectional else self.lstm(padded)[0]
-        h = self.norm(h + self.attention(h, seg.valid()))
-        y = seg.unpad(self.mlp(h)).reshape(*lead, self.out_features)
+        flat = x.flatten(0, 1)
+        groups = seg.by_length()
+        if len(groups) == 1:
+            y = self._segments(seg.pad(x), seg).reshape(-1, self.out_features)
+        else:  # each length group padded to its own longest segment; steps back in order
+            order = torch.cat([steps for steps, _ in groups])
+            outputs = torch.cat([self._segments(group.pad(flat[steps]), group) for steps, group in groups])
+            y = outputs.new_empty(outputs.shape).index_copy(0, order, outputs)
+        y = y.reshape(*lead, self.out_features)
         return y.squeeze(-2) if single else y
+
+    def _segments(self, padded: torch.Tensor, seg: EpisodeSegments) -> torch.Tensor:
+        """LSTM, attention, norm and MLP over ``(N, L, F)`` end-padded segments -> their real steps' outputs."""
+        h = self._bidirectional(padded, seg) if self.lstm.bidirectional else self.lstm(padded)[0]
+        h = seg.unpad(h + self.attention(h, seg.valid()))
+        return self.mlp(self.norm(h))
 
     def _bidirectional(self, padded: torch.Tensor, seg: EpisodeSegments) -> torch.Tensor:
         """The bidirectional stacked LSTM over end-padded segments, each direction from a zero state at its episode end."""

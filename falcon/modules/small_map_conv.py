@@ -124,7 +124,7 @@ class SmallMapConv2d(nn.Conv2d):
 
 
 def use_small_map_convs(net: nn.Module, example: torch.Tensor, max_output_cells: int = MAX_OUTPUT_CELLS) -> int:
-    """Swap every ``nn.Conv2d`` in ``net`` whose output map has ``<= max_output_cells`` cells for a :class:`SmallMapConv2d`.
+    """Swap every ``nn.Conv2d`` in ``net`` whose output map has ``<= max_output_cells`` cells (1×1 kernels excepted) for a :class:`SmallMapConv2d`.
 
     The map sizes come from one forward of ``example`` (a batch of one input
     is enough). Parameters are shared, not copied, so the state dict and the
@@ -143,7 +143,9 @@ def use_small_map_convs(net: nn.Module, example: torch.Tensor, max_output_cells:
     swapped = 0
     for name, (in_hw, out_hw) in sizes.items():
         conv = net.get_submodule(name)
-        if out_hw[0] * out_hw[1] > max_output_cells or not dense_supported(conv):
+        # a 1x1 conv is already one small GEMM per cell: oneDNN beats its mostly-zero dense matrix
+        # (measured at 64² depth, the stride-2 shortcut of the last stage: 14 vs 23 ms fwd+bwd, batch 1,024, bf16)
+        if out_hw[0] * out_hw[1] > max_output_cells or not dense_supported(conv) or conv.kernel_size == (1, 1):
             continue
         parent_name, _, attr = name.rpartition(".")
         parent = net.get_submodule(parent_name) if parent_name else net
