@@ -18,13 +18,14 @@ the B = 8 policy forwards of the two halves run on both cores at once, and the
 learner (2 threads) does the update. Every row has the precision-neutral speed
 paths (dense GEMM for the last ResNet stage's 3×3 convs, the stem's max-pool in
 channels-last memory with the ReLU after it, aux-head LSTMs over episode
-segments grouped by length); before them, ``training_breakdown`` gave
+segments grouped by length); before them, the loop gave
 falcon_mini 64² fp32 109 frames/s on 1 thread and 190 on 2 (idle machine,
 rollout 64, 2026-12-13).
 """
 
 from __future__ import annotations
 
+import contextlib
 import statistics
 import tempfile
 import time
@@ -94,19 +95,36 @@ def env_only_fps(resolution: int, steps: int, repeats: int = 3) -> float:
     return statistics.median(rates)
 
 
-def training_breakdown(variant: str, resolution: int, rollout: int, updates: int, threads: int,
-                       precision: str = "fp32", backend: str = "local") -> dict[str, float]:
-    """Median per-update frames/s and time split over ``updates`` updates after one warm-up update."""
+def training_breakdowns(cases, rollout: int, updates: int) -> dict[tuple, dict[str, float]]:
+    """Median per-update frames/s and time split of each case, its updates interleaved with the others'.
+
+    Every case's trainer is built first, then each round runs one update of
+    every case in turn (after one warm-up update each): a slow spell of this
+    noisy machine then hits every case alike, so the rows compare.
+    """
     from falcon.trainer.ppo_loop import PPOTrainer
 
-    with tempfile.TemporaryDirectory() as run_dir:
-        trainer = PPOTrainer(_train_cfg(variant, resolution, rollout, updates + 1, threads, precision, backend), run_dir)
-        trainer.train_step()  # warm-up: first collector, allocator, lazy inits
-        rows = [trainer.train_step() for _ in range(updates)]
-        trainer._close_collector()
-        trainer.logger.close()
+    with contextlib.ExitStack() as stack:
+        trainers = {}
+        for case in cases:
+            variant, resolution, threads, precision, backend = case
+            run_dir = stack.enter_context(tempfile.TemporaryDirectory())
+            trainers[case] = PPOTrainer(_train_cfg(variant, resolution, rollout, updates + 1, threads, precision,
+                                                   backend), run_dir)
+        rows: dict[tuple, list] = {case: [] for case in cases}
+        try:
+            for round_ in range(updates + 1):  # round 0: warm-up (first collector, allocator, lazy inits)
+                for case, trainer in trainers.items():
+                    torch.set_num_threads(case[2])
+                    scalars = trainer.train_step()
+                    if round_:
+                        rows[case].append(scalars)
+        finally:
+            for trainer in trainers.values():
+                trainer._close_collector()
+                trainer.logger.close()
     keys = ("time/env_s", "time/policy_forward_s", "time/gae_s", "time/update_s", "fps/total")
-    return {k: statistics.median(r[k] for r in rows) for k in keys}
+    return {case: {k: statistics.median(r[k] for r in rows[case]) for k in keys} for case in cases}
 
 
 def run(quick: bool) -> str:
@@ -114,9 +132,11 @@ def run(quick: bool) -> str:
     rollout, updates, env_steps = (16, 2, 20) if quick else (128, 4, 128)
     torch.set_num_threads(1)
     baseline = {res: env_only_fps(res, env_steps) for res in sorted({c[1] for c in cases})}
+    results = {}
+    for group in dict.fromkeys((c[0], c[1]) for c in cases):  # the cases of one variant and depth, interleaved
+        results.update(training_breakdowns([c for c in cases if c[:2] == group], rollout, updates))
     rows, target_fps = [], None
-    for variant, res, threads, precision, backend in cases:
-        b = training_breakdown(variant, res, rollout, updates, threads, precision, backend)
+    for (variant, res, threads, precision, backend), b in results.items():
         collect = b["time/env_s"] + b["time/policy_forward_s"]
         total = collect + b["time/gae_s"] + b["time/update_s"]
         policy = f"{b['time/policy_forward_s']:.2f}" if backend == "local" else "(in the workers)"
@@ -131,7 +151,8 @@ def run(quick: bool) -> str:
         "## Training throughput (end-to-end PPO)",
         "",
         f"Falcon config (3 SPM heads, SocialNav reward), B = {NUM_ENVS}, {HUMANS} humans per episode, "
-        f"rollout {rollout} steps, 2 epochs x 2 minibatches; medians over {updates} updates after a warm-up. "
+        f"rollout {rollout} steps, 2 epochs x 2 minibatches; medians over {updates} updates after a warm-up, "
+        "the updates of the rows of one variant and depth interleaved (one of each in turn). "
         "Seconds are per update; the baseline is the env alone with random actions (one process). "
         f"multiprocess: {WORKERS} worker processes, one torch thread each.",
         "",

@@ -43,7 +43,8 @@ def main(argv: list[str] | None = None) -> int:
         stamp = f"_{datetime.date.today().isoformat()}, {machine_info()}{', quick' if args.quick else ''}._"
         sections[name] = f"{text}\n\n{stamp}\n"
     body = "# Benchmarks\n\nWritten by `python -m benchmarks.run_all`; each section names its date and machine. Timings are medians; each compares against a baseline measured in the same run.\n\n"
-    body += "\n".join(f"<!-- bench:{n} -->\n{sections[n]}" for n in sorted(sections))
+    # kept sections are stripped, so re-running one benchmark does not pile up blank lines between the others
+    body += "\n".join(f"<!-- bench:{n} -->\n{sections[n].strip()}\n" for n in sorted(sections))
     write_text(out, body)
     print(f"[benchmarks] wrote {out}", file=sys.stderr)
     return 0
