@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 
 import pytest
 import torch
@@ -22,7 +23,8 @@ def data_dir(tmp_path_factory):
 
 
 def one_line_error(capsys) -> str:
-    err = capsys.readouterr().err.strip().splitlines()
+    # (a first dataset build shows its progress bar on stderr: not part of the error)
+    err = [line for line in capsys.readouterr().err.strip().splitlines() if not re.search(r"\d+%\|", line)]
     assert len(err) == 1 and err[0].startswith("falcon-eval: error:"), err
     return err[0]
 
