@@ -107,3 +107,27 @@ def test_request_stop_ends_after_the_current_update(tmp_path):
     summary = PPOTrainer(tiny_config("stop", updates=5), tmp_path, env_factory=make_fake_env,
                          callbacks=[stop_at_second]).train()
     assert summary["updates"] == 2 and (tmp_path / "checkpoints" / "policy_final.pt").is_file()
+
+
+def test_the_optimizer_is_fused_adam_with_the_configured_settings_and_steps_like_torchs_loop():
+    from falcon.trainer.build import build_training
+
+    cfg = tiny_config("fused", heads=("count",))
+    parts = build_training(cfg, make_fake_env)
+    opt = parts.optimizer
+    assert isinstance(opt, torch.optim.Adam) and opt.defaults["fused"] is True
+    assert opt.defaults["lr"] == cfg.trainer.lr and opt.defaults["eps"] == cfg.trainer.adam_eps
+    params = parts.parameters()
+    assert [p for g in opt.param_groups for p in g["params"]] == params
+    # the fused kernel applies the same rule as the per-tensor loop (a few steps, float tolerance)
+    torch.manual_seed(0)
+    copies = [p.detach().clone().requires_grad_() for p in params]
+    loop = torch.optim.Adam(copies, lr=cfg.trainer.lr, eps=cfg.trainer.adam_eps, fused=False)
+    for _ in range(3):
+        grads = [torch.randn_like(p) for p in params]
+        for p, q, g in zip(params, copies, grads):
+            p.grad, q.grad = g.clone(), g.clone()
+        opt.step()
+        loop.step()
+    for p, q in zip(params, copies):
+        torch.testing.assert_close(p.detach(), q.detach(), atol=1e-6, rtol=1e-5)
