@@ -2,7 +2,7 @@
 # Quickstart (the README's main job): a tiny policy learns PointNav in minutes on 2 CPU cores.
 # No humans, R_pointnav only, short episodes of the built-in dataset; at the end it scores the
 # policy and a uniformly random one on human-free validation episodes and prints the table.
-# Measured: about 4 minutes on 2 shared cores; success 42% vs 0% for the random policy.
+# Measured: about 4 minutes on 2 shared cores; success 30% vs 0% for the random policy (2026-12-13, fused Adam; 42% before it).
 defaults:
   - override /model: tiny
   - override /reward: pointnav
