@@ -147,12 +147,16 @@ def test_trajectory_is_offset_from_current_positions(heads):
     torch.testing.assert_close(out, td[keys.HUMAN_POS].unsqueeze(-2).expand_as(out))
 
 
+def _random_segments(seed: int, rows: int, steps: int, p_start: float):
+    """Random episode starts over ``(rows, steps)``, their segments and a ``(rows, steps, 3)`` input."""
+    g = torch.Generator().manual_seed(seed)
+    is_init = torch.rand(rows, steps, generator=g) < p_start
+    return is_init, EpisodeSegments.from_is_init(is_init), torch.randn(rows, steps, 3, generator=g)
+
+
 @pytest.mark.parametrize("seed", range(5))
 def test_segments_roundtrip(seed):
-    g = torch.Generator().manual_seed(seed)
-    is_init = torch.rand(4, 9, generator=g) < 0.3
-    seg = EpisodeSegments.from_is_init(is_init)
-    x = torch.randn(4, 9, 3, generator=g)
+    is_init, seg, x = _random_segments(seed, 4, 9, 0.3)
     torch.testing.assert_close(seg.unpad(seg.pad(x)), x)
     assert int(seg.lengths.sum()) == 4 * 9
     assert seg.num_segments == int(is_init[:, 1:].sum()) + 4
@@ -206,10 +210,7 @@ def test_sequence_head_lstm_matches_torch_lstm_per_episode(bidirectional, layers
 
 @pytest.mark.parametrize("seed", range(4))
 def test_segments_by_length_cover_every_step_once_with_bounded_padding(seed):
-    g = torch.Generator().manual_seed(seed)
-    is_init = torch.rand(5, 40, generator=g) < 0.25
-    seg = EpisodeSegments.from_is_init(is_init)
-    x = torch.randn(5, 40, 3, generator=g)
+    _, seg, x = _random_segments(seed, 5, 40, 0.25)
     flat = x.flatten(0, 1)
     groups = seg.by_length()
     steps = torch.cat([s for s, _ in groups])

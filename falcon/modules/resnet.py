@@ -32,6 +32,7 @@ import math
 import torch
 import torch.nn.functional as F
 from torch import nn
+from torch.nn.modules.utils import _pair
 
 from falcon.errors import FalconInputError
 
@@ -111,11 +112,10 @@ class _ChannelsLastMaxPoolFunction(torch.autograd.Function):
     @torch.autograd.function.once_differentiable
     def backward(ctx, grad: torch.Tensor):
         x, indices = ctx.saved_tensors
-        p = ctx.pool
-        pair = torch.nn.modules.utils._pair
+        p = ctx.pool  # (nn.MaxPool2d fills a missing stride with the kernel size)
         grad_x = torch.ops.aten.max_pool2d_with_indices_backward(
-            grad.contiguous(), x, pair(p.kernel_size), pair(p.stride if p.stride is not None else p.kernel_size),
-            pair(p.padding), pair(p.dilation), p.ceil_mode, indices)
+            grad.contiguous(), x, _pair(p.kernel_size), _pair(p.stride), _pair(p.padding), _pair(p.dilation),
+            p.ceil_mode, indices)
         return grad_x, None
 
 

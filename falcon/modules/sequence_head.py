@@ -87,11 +87,11 @@ class EpisodeSequenceHead(nn.Module):
         x = x.reshape(-1, lead[-1], x.shape[-1])
         is_init = is_init.reshape(x.shape[0], x.shape[1])
         seg = EpisodeSegments.from_is_init(is_init)
-        flat = x.flatten(0, 1)
         groups = seg.by_length()
         if len(groups) == 1:
             y = self._segments(seg.pad(x), seg).reshape(-1, self.out_features)
         else:  # each length group padded to its own longest segment; steps back in order
+            flat = x.flatten(0, 1)
             order = torch.cat([steps for steps, _ in groups])
             outputs = torch.cat([self._segments(group.pad(flat[steps]), group) for steps, group in groups])
             y = outputs.new_empty(outputs.shape).index_copy(0, order, outputs)
