@@ -9,11 +9,12 @@ same run is the env alone stepped with random actions: the ceiling that
 training could reach if learning were free. Target (issue 6): ``falcon_mini``
 at 64² >= 300 frames/s on this machine.
 
-Rows differ in torch intra-op threads (the renderer always uses every core),
+Rows differ in torch intra-op threads (the trainer's own renderer uses every core),
 in ``model.precision`` (bf16: the depth encoder under bfloat16 autocast) and in
 ``collector.backend``: ``local`` steps the env and the policy in the trainer's
 process; ``multiprocess`` collects with 2 worker processes (8 sub-envs each,
-one torch thread each, the policy copy beside each env), so env stepping and
+one torch thread each, the policy copy beside each env, each renderer on its
+share of the cores), so env stepping and
 the B = 8 policy forwards of the two halves run on both cores at once, and the
 learner (2 threads) does the update. Every row has the precision-neutral speed
 paths (dense GEMM for the last ResNet stage's 3×3 convs, the stem's max-pool in
@@ -123,7 +124,7 @@ def training_breakdowns(cases, rollout: int, updates: int) -> dict[tuple, dict[s
             for trainer in trainers.values():
                 trainer._close_collector()
                 trainer.logger.close()
-    keys = ("time/env_s", "time/policy_forward_s", "time/gae_s", "time/update_s", "fps/total")
+    keys = ("time/env_s", "time/policy_forward_s", "time/gae_s", "time/update_s", "time/weight_sync_s", "fps/total")
     return {case: {k: statistics.median(r[k] for r in rows[case]) for k in keys} for case in cases}
 
 
@@ -138,15 +139,16 @@ def run(quick: bool) -> str:
     rows, target_fps = [], None
     for (variant, res, threads, precision, backend), b in results.items():
         collect = b["time/env_s"] + b["time/policy_forward_s"]
-        total = collect + b["time/gae_s"] + b["time/update_s"]
+        total = collect + b["time/gae_s"] + b["time/update_s"] + b["time/weight_sync_s"]
         policy = f"{b['time/policy_forward_s']:.2f}" if backend == "local" else "(in the workers)"
         rows.append([variant, f"{res}²", backend if backend == "local" else f"{backend} x{WORKERS}", threads, precision,
                      f"{b['fps/total']:.0f}", f"{baseline[res]:.0f}", f"{collect:.2f} ({100 * collect / total:.0f}%)",
-                     policy] + [f"{p:.2f} ({100 * p / total:.0f}%)" for p in (b["time/gae_s"], b["time/update_s"])])
+                     policy] + [f"{p:.2f} ({100 * p / total:.0f}%)"
+                                for p in (b["time/gae_s"], b["time/update_s"], b["time/weight_sync_s"])])
         if (variant, res) == TARGET[:2] and b["fps/total"] > (target_fps or (0.0, ""))[0]:
             target_fps = (b["fps/total"], f"collector={backend}, {threads} learner torch thread(s), {precision}")
     head = ["variant", "depth", "collector", "learner torch threads", "encoder precision", "train frames/s",
-            "env-only frames/s (baseline)", "collect s", "of which policy fwd s", "GAE s", "update s"]
+            "env-only frames/s (baseline)", "collect s", "of which policy fwd s", "GAE s", "update s", "weight sync s"]
     lines = [
         "## Training throughput (end-to-end PPO)",
         "",
@@ -154,7 +156,8 @@ def run(quick: bool) -> str:
         f"rollout {rollout} steps, 2 epochs x 2 minibatches; medians over {updates} updates after a warm-up, "
         "the updates of the rows of one variant and depth interleaved (one of each in turn). "
         "Seconds are per update; the baseline is the env alone with random actions (one process). "
-        f"multiprocess: {WORKERS} worker processes, one torch thread each.",
+        f"multiprocess: {WORKERS} worker processes, one torch thread and one ray-casting thread each; weight sync: "
+        "the new weights sent to them after the update.",
         "",
         table(head, rows),
     ]

@@ -21,12 +21,14 @@ from worker_envs import WORKER_PID, make_pid_env
 
 from falcon import keys
 from falcon.cli.train import CONF_DIR
+from falcon.envs.depth import available_cores
 from falcon.errors import FalconInputError
 from falcon.trainer.build import build_training
 from falcon.trainer.collectors import (
     SeededWorkerEnv,
     local_devices,
     worker_env_factories,
+    worker_renderer_threads,
 )
 from falcon.trainer.config import (
     CollectorConfig,
@@ -108,6 +110,14 @@ def test_worker_env_factories_pickle_and_build_their_share():
     parts = build_training(cfg, make_pid_env)
     factories = worker_env_factories(cfg, parts, make_pid_env)
     assert [f.env_cfg.num_envs for f in factories] == [2, 2] and len({f.seed for f in factories}) == 2
+    # a null env.renderer_threads becomes each worker's share of the cores; a set one is kept
+    assert cfg.env.renderer_threads is None
+    assert [f.env_cfg.renderer_threads for f in factories] == [max(1, available_cores() // 2)] * 2
+    cfg.env.renderer_threads = 3
+    assert {f.env_cfg.renderer_threads for f in worker_env_factories(cfg, parts, make_pid_env)} == {3}
+    cfg.env.renderer_threads, cfg.collector.backend, cfg.collector.cpus_per_worker = None, "ray", 2.5
+    assert worker_renderer_threads(cfg) == 2
+    cfg.collector.backend = "multiprocess"
     env = pickle.loads(pickle.dumps(factories[1]))()  # what a spawned worker does
     assert isinstance(env, SeededWorkerEnv) and tuple(env.batch_size) == (2,)
     td = env.reset()

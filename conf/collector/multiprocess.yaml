@@ -4,7 +4,7 @@
 # Schema: falcon/trainer/config.py (CollectorConfig).
 backend: multiprocess  # local | multiprocess | ray (falcon/trainer/collectors.py)
 num_workers: 2  # worker processes; must divide env.num_envs
-worker_threads: 1  # torch threads per worker process (1: the simulator's renderer threads need the cores)
+worker_threads: 1  # torch threads per worker process (1: its renderer casts rays on its share of the cores, see env.renderer_threads)
 ray_address: null  # ray only: null starts a one-machine cluster on loopback; "auto" or "HOST:PORT" joins a running one
 ray_num_cpus: null  # ray only, local cluster: CPUs it offers (null: every core)
 cpus_per_worker: 1.0  # ray only: CPUs reserved for each worker actor

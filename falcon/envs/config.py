@@ -42,7 +42,7 @@ class EnvConfig:
     pointnav_success: float = 10.0  # β_succ, reward on success (env_reward=pointnav only)
     episode_order: str = "random"  # random (training) | sequential (evaluation: each episode once, in order)
     psc_distance: float = 1.0  # metres, PSC counts steps with every human at least this far
-    renderer_threads: int | None = None  # ray-casting threads (None: all cores)
+    renderer_threads: int | None = None  # ray-casting threads (None: all cores; collection workers: their share)
     render_terminal: bool = False  # render the last frame of terminated episodes too (no policy or value reads it)
     renderer_backend: str = "embree"  # depth renderer: embree (pip-only ray casting) | gl (moderngl + EGL rasterisation, faster)
     extra: dict = field(default_factory=dict)  # forwarded to the dataset builder (sizes), see falcon/envs/datasets.py

@@ -53,8 +53,8 @@ _WHERE = "DepthRenderer"
 BACKENDS = ("embree", "gl")
 
 
-def _default_threads() -> int:
-    """Cores this process may run on."""
+def available_cores() -> int:
+    """Cores this process may run on (the renderer's default thread count)."""
     try:
         return len(os.sched_getaffinity(0))
     except AttributeError:  # not Linux
@@ -113,7 +113,7 @@ class DepthRenderer:
         self.max_depth = float(max_depth)
         self.human_radius = float(human_radius)
         self.human_height = float(human_height)
-        self.num_threads = int(num_threads) if num_threads is not None else _default_threads()
+        self.num_threads = int(num_threads) if num_threads is not None else available_cores()
         self.robust = bool(robust)
         # Only the triangles are kept: enough to rebuild the embree scenes after unpickling.
         self._triangles = [np.ascontiguousarray(m.triangles, dtype=np.float32) for m in meshes]

@@ -49,7 +49,9 @@ from torchrl.envs import Compose, EnvBase, InitTracker, Transform, TransformedEn
 
 from falcon import keys
 from falcon.envs.config import EnvConfig
+from falcon.envs.depth import available_cores
 from falcon.envs.transforms.stack import RewardConfig
+from falcon.trainer.allocator import reuse_freed_memory
 from falcon.trainer.build import EnvFactory, TrainingParts, default_env_factory
 from falcon.trainer.config import TrainConfig
 
@@ -95,20 +97,42 @@ class WorkerEnvFactory:
     seed: int  # construction seed (every segment re-seeds through set_seed)
     primer: Transform  # the trunk's recurrent-state primer (a clone is appended)
     threads: int = 1  # torch intra-op threads of the worker process
+    reuse_freed_memory: bool = True  # trainer.reuse_freed_memory, applied in the worker process
 
     def __call__(self) -> EnvBase:
         torch.set_num_threads(self.threads)
+        if self.reuse_freed_memory:
+            reuse_freed_memory()
         env = self.env_factory(self.env_cfg, self.reward_cfg, self.seed)
         transforms = [] if keys.IS_INIT in env.observation_spec.keys() else [InitTracker()]
         return SeededWorkerEnv(env, Compose(*transforms, self.primer.clone()))
 
 
+def worker_renderer_threads(cfg: TrainConfig) -> int:
+    """Ray-casting threads of each worker's renderer when ``env.renderer_threads`` is null: its share of the cores.
+
+    ``multiprocess``: this machine's cores over the K workers (K renderers each
+    on every core would oversubscribe them: measured 2.7 vs 3.0 s a batch for
+    falcon_mini at 64² with 2 workers on 2 cores); ``ray``: the
+    ``collector.cpus_per_worker`` each actor reserves. The images do not depend
+    on the thread count (each ray is cast alone).
+    """
+    c = cfg.collector
+    if c.backend == "ray":
+        return max(1, int(c.cpus_per_worker))
+    return max(1, available_cores() // c.num_workers)
+
+
 def worker_env_factories(cfg: TrainConfig, parts: TrainingParts, env_factory: EnvFactory | None) -> list[WorkerEnvFactory]:
-    """One factory per worker, each for ``env.num_envs / collector.num_workers`` sub-envs, construction seeds ``seed + k``."""
+    """One factory per worker, each for ``env.num_envs / collector.num_workers`` sub-envs, construction seeds ``seed + k``.
+
+    A null ``env.renderer_threads`` becomes the worker's share of the cores (:func:`worker_renderer_threads`).
+    """
     workers = cfg.collector.num_workers
-    share = dataclasses.replace(cfg.env, num_envs=cfg.env.num_envs // workers)
+    threads = cfg.env.renderer_threads if cfg.env.renderer_threads is not None else worker_renderer_threads(cfg)
+    share = dataclasses.replace(cfg.env, num_envs=cfg.env.num_envs // workers, renderer_threads=threads)
     return [WorkerEnvFactory(env_factory or default_env_factory, share, cfg.reward, cfg.seed + k, parts.net.make_primer(),
-                             cfg.collector.worker_threads) for k in range(workers)]
+                             cfg.collector.worker_threads, cfg.trainer.reuse_freed_memory) for k in range(workers)]
 
 
 class LocalCollection:

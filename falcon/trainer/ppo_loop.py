@@ -40,6 +40,7 @@ from tqdm.auto import tqdm
 from falcon import keys
 from falcon.errors import FalconInputError
 from falcon.trainer.advantage import ADVANTAGE, VALUE_TARGET, compute_gae
+from falcon.trainer.allocator import reuse_freed_memory
 from falcon.trainer.build import EnvFactory, build_training, config_summary
 from falcon.trainer.callbacks import BatchCallback, close_callbacks, make_viz_callback
 from falcon.trainer.checkpoint import (
@@ -117,6 +118,8 @@ class PPOTrainer:
         t = cfg.trainer
         if t.num_threads is not None:
             torch.set_num_threads(t.num_threads)
+        if t.reuse_freed_memory:
+            reuse_freed_memory()
         self.checkpoints = CheckpointDir(self.run_dir / "checkpoints", keep_full=t.keep_full_checkpoints)
         resume_from = self._resume_path()
         seed_everything(cfg.seed)
