@@ -71,6 +71,7 @@ def _train_cfg(variant: str, resolution: int, rollout: int, updates: int, thread
     cfg.trainer.total_frames = NUM_ENVS * rollout * updates
     cfg.trainer.checkpoint_every = 10_000
     cfg.trainer.num_threads = threads
+    cfg.trainer.reuse_freed_memory = True  # (off by default: RSS grows; see falcon/trainer/allocator.py)
     cfg.trainer.validation.episodes = 0
     cfg.logger.progress_bar = False
     cfg.collector.backend = backend
@@ -153,7 +154,8 @@ def run(quick: bool) -> str:
         "## Training throughput (end-to-end PPO)",
         "",
         f"Falcon config (3 SPM heads, SocialNav reward), B = {NUM_ENVS}, {HUMANS} humans per episode, "
-        f"rollout {rollout} steps, 2 epochs x 2 minibatches; medians over {updates} updates after a warm-up, "
+        f"rollout {rollout} steps, 2 epochs x 2 minibatches, trainer.reuse_freed_memory=true; "
+        f"medians over {updates} updates after a warm-up, "
         "the updates of the rows of one variant and depth interleaved (one of each in turn). "
         "Seconds are per update; the baseline is the env alone with random actions (one process). "
         f"multiprocess: {WORKERS} worker processes, one torch thread and one ray-casting thread each; weight sync: "

@@ -8,8 +8,14 @@ back in, zeroed by the kernel: about 1 M minor page faults per update here,
 and 16 % of the update's time (4.6 → 3.9 s, same process, same batch). With
 mmap off for new blocks and the heap's top trimmed only past 2 GiB, freed blocks
 go back to malloc's free lists and the next update reuses them: the process
-keeps its peak footprint (RSS stays flat at it, see BENCHMARKS.md "Memory")
-instead of handing it back between minibatches. Nothing computed changes.
+keeps its footprint instead of handing it back between minibatches. Nothing
+computed changes.
+
+Off by default: in the 20-minute memory benchmark (tiny model, a checkpoint
+and collector restart every 5 updates) RSS grew by 261 MiB with it on (250 MiB/h
+over the second half; the heap fragments when nothing is unmapped), where it
+stays flat with glibc's default policy. Turn it on for speed runs
+(``trainer.reuse_freed_memory=true``; the training benchmark's rows do).
 
 Only glibc has these knobs (``mallopt``); elsewhere (macOS, musl) nothing is
 changed and :func:`reuse_freed_memory` says so by returning ``False``.
