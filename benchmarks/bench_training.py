@@ -71,7 +71,7 @@ def _train_cfg(variant: str, resolution: int, rollout: int, updates: int, thread
     cfg.trainer.total_frames = NUM_ENVS * rollout * updates
     cfg.trainer.checkpoint_every = 10_000
     cfg.trainer.num_threads = threads
-    cfg.trainer.reuse_freed_memory = True  # (off by default: RSS grows; see falcon/trainer/allocator.py)
+    cfg.trainer.reuse_freed_memory = True  # (off by default; see falcon/trainer/allocator.py)
     cfg.trainer.validation.episodes = 0
     cfg.logger.progress_bar = False
     cfg.collector.backend = backend

@@ -54,7 +54,7 @@ def test_the_workers_get_the_setting(tmp_path):
     cfg = tiny_config("alloc", num_envs=2)
     cfg.collector.backend, cfg.collector.num_workers = "multiprocess", 2
     parts = build_training(cfg, make_pid_env)
-    assert not cfg.trainer.reuse_freed_memory  # off by default (RSS grows with it on)
+    assert not cfg.trainer.reuse_freed_memory  # off by default
     cfg.trainer.reuse_freed_memory = True
     assert all(f.reuse_freed_memory for f in worker_env_factories(cfg, parts, make_pid_env))
     cfg.trainer.reuse_freed_memory = False

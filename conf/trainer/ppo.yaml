@@ -17,7 +17,7 @@ checkpoint_every: 50  # updates between checkpoints; the envs are reset there (e
 keep_full_checkpoints: 2  # full checkpoints kept (policy-only checkpoints are all kept)
 device: cpu  # torch device of the networks: cpu | cuda | cuda:N
 num_threads: null  # torch intra-op threads (null: torch's default)
-reuse_freed_memory: false  # true: glibc malloc keeps freed memory for reuse (faster CPU updates, but RSS grew 250 MiB/h in the 20-min memory benchmark; falcon/trainer/allocator.py)
+reuse_freed_memory: false  # true: glibc malloc keeps freed memory for reuse (faster CPU updates, the process keeps its footprint; falcon/trainer/allocator.py)
 validation:
   episodes: 100  # episodes scored at the end of training (0 = skip)
   split: val  # dataset split of the validation episodes

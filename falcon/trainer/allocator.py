@@ -11,11 +11,11 @@ go back to malloc's free lists and the next update reuses them: the process
 keeps its footprint instead of handing it back between minibatches. Nothing
 computed changes.
 
-Off by default: in the 20-minute memory benchmark (tiny model, a checkpoint
-and collector restart every 5 updates) RSS grew by 261 MiB with it on (250 MiB/h
-over the second half; the heap fragments when nothing is unmapped), where it
-stays flat with glibc's default policy. Turn it on for speed runs
-(``trainer.reuse_freed_memory=true``; the training benchmark's rows do).
+Off by default (the allocator's behaviour is the user's choice): in the
+20-minute memory benchmark (tiny model, ~990 updates) RSS grew by 261 MiB with
+it on and by 234 MiB with it off, so the growth seen there is not this
+setting's. Turn it on for speed runs (``trainer.reuse_freed_memory=true``; the
+training benchmark's rows do).
 
 Only glibc has these knobs (``mallopt``); elsewhere (macOS, musl) nothing is
 changed and :func:`reuse_freed_memory` says so by returning ``False``.

@@ -79,7 +79,7 @@ class TrainerConfig:
     keep_full_checkpoints: int = 2  # full checkpoints kept (policy checkpoints are all kept)
     device: str = "cpu"  # torch device of the networks and the update
     num_threads: int | None = None  # torch intra-op threads (None: torch's default)
-    reuse_freed_memory: bool = False  # glibc malloc keeps freed blocks for reuse: faster updates, RSS grows (falcon/trainer/allocator.py)
+    reuse_freed_memory: bool = False  # glibc malloc keeps freed blocks for reuse: faster updates, keeps its footprint (falcon/trainer/allocator.py)
     validation: ValidationConfig = field(default_factory=ValidationConfig)  # end-of-training scoring
 
 
