@@ -111,11 +111,9 @@ def run(quick: bool) -> str:
                   "won a larger share of the CPU; rerun on an idle machine before reading gains into the worker rows.")
         lines += [caveat, ""]
     lines.append(
-        "Which to use: for this tiny policy with as many cores as the learner and one simulator need (a laptop, "
-        "this 2-core box), `collector=local`: workers share those cores with the learner, every batch crosses a "
-        "process boundary, and each worker adds its own start-up. With a ResNet policy, whose forward dominates "
-        "collection, two workers on 2 cores are faster (section \"Training throughput\"). "
-        "`collector=multiprocess collector.num_workers=K` when K more cores are free on the machine (the heavier "
-        "the simulator step, e.g. with humans, the more it gains); `collector=ray` when the workers should run on "
-        "other machines of a Ray cluster.")
+        "Which to use: with as many cores as the learner and one simulator need (a laptop, this 2-core box), "
+        "`collector=local`: workers share those cores with the learner, every batch crosses a process boundary, "
+        "and each worker adds its own start-up. `collector=multiprocess collector.num_workers=K` when K more "
+        "cores are free on the machine (the heavier the simulator step, e.g. with humans, the more it gains); "
+        "`collector=ray` when the workers should run on other machines of a Ray cluster.")
     return "\n".join(lines)

@@ -97,7 +97,7 @@ class WorkerEnvFactory:
     seed: int  # construction seed (every segment re-seeds through set_seed)
     primer: Transform  # the trunk's recurrent-state primer (a clone is appended)
     threads: int = 1  # torch intra-op threads of the worker process
-    reuse_freed_memory: bool = True  # trainer.reuse_freed_memory, applied in the worker process
+    reuse_freed_memory: bool = False  # trainer.reuse_freed_memory (same default), applied in the worker process
 
     def __call__(self) -> EnvBase:
         torch.set_num_threads(self.threads)
