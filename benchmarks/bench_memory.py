@@ -4,12 +4,22 @@ The authors' users reported RAM growing from 150 to 250 GB a day. This runs
 the real trainer (Falcon config: SPM heads, SocialNav reward, 6 humans,
 B = 16, ``tiny`` at 64² so that many updates, collector restarts and
 checkpoints fit in the time) for 20 minutes (quick: ~1 minute), samples RSS
-after every update and reports it after the first update (start, the
-baseline), at the end, and the growth rate fitted over the second half.
+and malloc's bytes in live blocks after every update, and reports them after
+the first update (start, the baseline), at the end, and the RSS growth rate
+fitted over the second half.
+
+Two runs, side by side in two processes over the same minutes (so machine
+drift hits both): the default (``trainer.free_memory_slack_mib`` 64, see
+``falcon/trainer/memory_cap.py``) and the baseline with the cap off. Live
+bytes flat while RSS grows means malloc keeps free memory (fragmentation);
+live bytes growing would be a leak.
 """
 
 from __future__ import annotations
 
+import json
+import subprocess
+import sys
 import tempfile
 import time
 
@@ -18,58 +28,89 @@ import numpy as np
 from benchmarks.common import table
 
 FULL_SECONDS, QUICK_SECONDS = 20 * 60, 60
-
-
-def rss_mib() -> float:
-    """Resident set size of this process, MiB (from /proc/self/status)."""
-    with open("/proc/self/status") as f:
-        for line in f:
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1]) / 1024
-    raise RuntimeError("VmRSS missing from /proc/self/status")
+#: (row label, trainer.free_memory_slack_mib)
+RUNS = (("default (cap, slack 64 MiB)", 64.0), ("baseline: cap off (null)", None))
 
 
 class _Sampler:
-    """Per-batch callback: records (seconds, RSS) and ends the run once ``seconds`` have passed."""
+    """Per-batch callback: records (seconds, RSS, malloc live MiB) and ends the run once ``seconds`` have passed."""
 
     def __init__(self, seconds: float):
         self.seconds = seconds
         self.t0 = time.perf_counter()
-        self.samples: list[tuple[float, float]] = []
+        self.samples: list[tuple[float, float, float]] = []
 
     def __call__(self, batch, info) -> None:
-        self.samples.append((time.perf_counter() - self.t0, rss_mib()))
+        from falcon.trainer.allocator import malloc_in_use_mib
+        from falcon.trainer.memory_cap import rss_mib
+
+        live = malloc_in_use_mib()
+        self.samples.append((time.perf_counter() - self.t0, rss_mib(), float("nan") if live is None else live))
         if self.samples[-1][0] >= self.seconds:
             info["trainer"].request_stop()  # this update is the last
 
 
-def run(quick: bool) -> str:
+def child(seconds: float, slack: float | None) -> dict:
+    """One run in this process; returns its samples and counters."""
     from benchmarks.bench_training import _train_cfg
+    from falcon.trainer.memory_cap import rss_mib
     from falcon.trainer.ppo_loop import PPOTrainer
 
-    seconds = QUICK_SECONDS if quick else FULL_SECONDS
     cfg = _train_cfg("tiny", 64, rollout=32, updates=10**6)
+    cfg.trainer.reuse_freed_memory = False  # the allocator's default policy
     cfg.trainer.checkpoint_every = 5  # many collector restarts and checkpoint writes
+    cfg.trainer.free_memory_slack_mib = slack
     before_build = rss_mib()
     sampler = _Sampler(seconds)
     with tempfile.TemporaryDirectory() as run_dir:
         trainer = PPOTrainer(cfg, run_dir, callbacks=[sampler])
         summary = trainer.train()
-    t, rss = (np.array(x) for x in zip(*sampler.samples, strict=True))
-    start, end = rss[min(1, len(rss) - 1)], rss[-1]
+    return {"samples": sampler.samples, "updates": summary["updates"], "frames": summary["frames"],
+            "before_build": before_build, "trims": trainer.memory_cap.trims,
+            "returned": trainer.memory_cap.returned_mib}
+
+
+def _row(label: str, r: dict) -> list:
+    t, rss, live = (np.array(x) for x in zip(*r["samples"], strict=True))
+    i0 = min(1, len(rss) - 1)
     half = t >= t[-1] / 2
     # a fitted rate from a handful of samples is noise; quick runs give too few
     slope = f"{np.polyfit(t[half], rss[half], 1)[0] * 3600:+.1f}" if half.sum() >= 8 else "n/a (< 8 samples)"
-    rows = [[f"{t[-1] / 60:.1f}", summary["updates"], summary["frames"], f"{before_build:.0f}", f"{start:.0f}",
-             f"{end:.0f}", f"{rss.max():.0f}", f"{end - start:+.0f}", slope]]
-    head = ["minutes", "updates", "frames", "RSS before build MiB", "RSS start MiB (baseline)", "RSS end MiB",
-            "peak MiB", "end - start MiB", "growth MiB/h (2nd half)"]
+    return [label, f"{t[-1] / 60:.1f}", r["updates"], f"{r['before_build']:.0f}", f"{rss[i0]:.0f}", f"{rss[-1]:.0f}",
+            f"{rss.max():.0f}", f"{rss[-1] - rss[i0]:+.0f}", slope, f"{live[i0]:.0f} → {live[-1]:.0f}",
+            f"{r['trims']} ({r['returned']:.0f} MiB)"]
+
+
+def run(quick: bool) -> str:
+    seconds = QUICK_SECONDS if quick else FULL_SECONDS
+    procs = [subprocess.Popen([sys.executable, "-m", "benchmarks.bench_memory", "--child", str(seconds),
+                               "null" if slack is None else str(slack)], stdout=subprocess.PIPE, text=True)
+             for _, slack in RUNS]
+    results = []
+    for (label, _), proc in zip(RUNS, procs, strict=True):
+        out, _ = proc.communicate()
+        if proc.returncode != 0:
+            raise RuntimeError(f"memory benchmark run '{label}' failed (exit {proc.returncode})")
+        results.append(json.loads(out.strip().splitlines()[-1]))
+    head = ["run", "minutes", "updates", "RSS before build MiB", "RSS start MiB (baseline)", "RSS end MiB",
+            "peak MiB", "end - start MiB", "growth MiB/h (2nd half)", "malloc live MiB start → end",
+            "trims (returned)"]
+    rows = [_row(label, r) for (label, _), r in zip(RUNS, results, strict=True)]
     return "\n".join([
         "## Memory over a long training run",
         "",
         f"Falcon config with the tiny model at 64², B = 16, 6 humans, rollout 32, a checkpoint (and collector "
-        f"restart) every 5 updates, CSV logging; RSS sampled after each update ({len(rss)} samples). "
-        "Start = after the first update. Target: flat (growth near 0 MiB/h).",
+        f"restart) every 5 updates, CSV logging, glibc's default allocator policy; the two runs side by side in "
+        f"two processes over the same {seconds / 60:.0f} minutes. RSS and malloc's live bytes (mallinfo2) sampled "
+        "after each update. Start = after the first update. Target: flat (growth near 0 MiB/h).",
         "",
         table(head, rows),
     ])
+
+
+if __name__ == "__main__":
+    if len(sys.argv) == 4 and sys.argv[1] == "--child":
+        slack_arg = None if sys.argv[3] == "null" else float(sys.argv[3])
+        print(json.dumps(child(float(sys.argv[2]), slack_arg)))
+    else:
+        sys.exit("run through python -m benchmarks.run_all --only memory")

@@ -140,7 +140,7 @@ class _Crash(RuntimeError):
 
 
 def _deterministic(row: dict) -> dict:
-    return {k: v for k, v in row.items() if not k.startswith(("time/", "fps/"))}
+    return {k: v for k, v in row.items() if not k.startswith(("time/", "fps/", "memory/"))}
 
 
 def test_multiprocess_backend_collects_from_every_worker_with_the_learners_weights_and_resumes_exactly(tmp_path):

@@ -101,6 +101,6 @@ def test_past_the_restart_limit_the_run_stops_with_a_checkpoint_that_resumes_exa
     rows = read_metrics(run_dir / "metrics.jsonl")
     assert [r["update"] for r in rows] == [1, 2, 3, 4, 5]
     for got, want in zip(rows, reference, strict=True):
-        got = {k: v for k, v in got.items() if not k.startswith(("time/", "fps/"))}
-        want = {k: v for k, v in want.items() if not k.startswith(("time/", "fps/"))}
+        got = {k: v for k, v in got.items() if not k.startswith(("time/", "fps/", "memory/"))}
+        want = {k: v for k, v in want.items() if not k.startswith(("time/", "fps/", "memory/"))}
         assert got == want, f"update {got['update']} differs"

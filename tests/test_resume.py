@@ -24,7 +24,7 @@ def _worker(run_dir: Path, resume: bool, kill_at: int, env: str, data_dir: Path)
 
 
 def _deterministic(row: dict) -> dict:
-    return {k: v for k, v in row.items() if not k.startswith(("time/", "fps/"))}
+    return {k: v for k, v in row.items() if not k.startswith(("time/", "fps/", "memory/"))}  # (measured, not computed)
 
 
 @pytest.mark.parametrize("env", ["fake", "real"])

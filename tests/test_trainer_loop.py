@@ -11,6 +11,7 @@ from tensordict import TensorDict
 
 from falcon.errors import FalconInputError
 from falcon.trainer.loggers import read_metrics
+from falcon.trainer.memory_cap import rss_mib
 from falcon.trainer.ppo_loop import PPOTrainer, sequence_minibatches
 from fake_socialnav_env import make_fake_env
 from trainer_helpers import tiny_config
@@ -45,6 +46,8 @@ def test_short_run_logs_every_term_and_writes_checkpoints(tmp_path, caplog):
                 "train/entropy", "train/clip_fraction", "train/kl_approx", "value/explained_variance", "advantage/std",
                 "reward/step_mean", "fps/total", "fps/collect", "time/env_s", "time/policy_forward_s", "time/update_s",
                 "episode/count"}
+    if rss_mib() is not None:  # (Linux: /proc)
+        expected |= {"memory/rss_mib", "memory/trims", "memory/returned_mib", "memory/footprint_mib"}
     expected |= {f"train/loss_aux_{h}" for h in ALL_HEADS}
     expected |= {"train/aux_count_accuracy", "train/aux_trajectory_ade", "train/aux_position_error"}
     terms = ("pointnav", "collision", "proximity", "trajectory")
@@ -86,6 +89,7 @@ def _never(*_):
     ("model", "variant", "resnet9000", "model.variant"),
     ("trainer", "num_minibatches", 8, "trainer.num_minibatches"),
     ("trainer", "lr", -1.0, "trainer.lr"),
+    ("trainer", "free_memory_slack_mib", 0, "trainer.free_memory_slack_mib"),
     ("aux", "heads", ["count", "gaze"], "aux.heads"),
     ("logger", "backend", "mlflow", "logger.backend"),
     ("viz", "name", "movie", "viz.name"),

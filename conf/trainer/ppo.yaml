@@ -18,6 +18,7 @@ keep_full_checkpoints: 2  # full checkpoints kept (policy-only checkpoints are a
 device: cpu  # torch device of the networks: cpu | cuda | cuda:N
 num_threads: null  # torch intra-op threads (null: torch's default)
 reuse_freed_memory: false  # true: glibc malloc keeps freed memory for reuse (faster CPU updates, the process keeps its footprint; falcon/trainer/allocator.py)
+free_memory_slack_mib: 64  # MiB RSS may grow over its footprint after update 2 before malloc's free pages go back to the kernel (keeps long runs flat; falcon/trainer/memory_cap.py); null: never
 validation:
   episodes: 100  # episodes scored at the end of training (0 = skip)
   split: val  # dataset split of the validation episodes

@@ -19,6 +19,11 @@ training benchmark's rows do).
 
 Only glibc has these knobs (``mallopt``); elsewhere (macOS, musl) nothing is
 changed and :func:`reuse_freed_memory` says so by returning ``False``.
+
+Also here: :func:`return_free_memory` (glibc ``malloc_trim``: hands the free
+pages malloc holds back to the kernel) and :func:`malloc_in_use_mib` (glibc
+``mallinfo2``: bytes in live blocks), which ``memory_cap.py`` and the memory
+benchmark use to tell heap growth (free blocks kept) from live growth (a leak).
 """
 
 from __future__ import annotations
@@ -38,19 +43,59 @@ TRIM_THRESHOLD_BYTES = 2**31 - 1
 _applied = False
 
 
-def _glibc_mallopt():
+def _glibc():
+    """This process's C library if it is glibc, else None (musl's mallopt is a no-op stub; macOS has none)."""
     if not sys.platform.startswith("linux"):
         return None
     try:
         libc = ctypes.CDLL(None)
-        mallopt = libc.mallopt
-        is_glibc = hasattr(libc, "gnu_get_libc_version")  # musl's mallopt is a no-op stub
-    except (OSError, AttributeError):
+    except OSError:
         return None
-    if not is_glibc:
+    return libc if hasattr(libc, "gnu_get_libc_version") and hasattr(libc, "mallopt") else None
+
+
+def _glibc_mallopt():
+    libc = _glibc()
+    if libc is None:
         return None
+    mallopt = libc.mallopt
     mallopt.argtypes, mallopt.restype = (ctypes.c_int, ctypes.c_int), ctypes.c_int
     return mallopt
+
+
+class _Mallinfo2(ctypes.Structure):
+    """glibc's ``struct mallinfo2`` (malloc.h, glibc >= 2.33): every field a size_t."""
+
+    _fields_ = [(name, ctypes.c_size_t) for name in
+                ("arena", "ordblks", "smblks", "hblks", "hblkhd", "usmblks", "fsmblks", "uordblks", "fordblks",
+                 "keepcost")]
+
+
+def return_free_memory() -> bool:
+    """glibc ``malloc_trim(0)``: the whole free pages of every malloc arena go back to the kernel; returns whether it ran.
+
+    Live blocks are untouched (nothing computed changes); pages malloc reuses
+    later are faulted back in, zero-filled, on first touch.
+    """
+    libc = _glibc()
+    if libc is None:
+        return False
+    libc.malloc_trim.argtypes, libc.malloc_trim.restype = (ctypes.c_size_t,), ctypes.c_int
+    libc.malloc_trim(0)
+    return True
+
+
+def malloc_in_use_mib() -> float | None:
+    """MiB in malloc's live blocks, heap and mmap (glibc ``mallinfo2``); None without glibc >= 2.33.
+
+    Flat while RSS grows means malloc keeps free memory (fragmentation), not a leak.
+    """
+    libc = _glibc()
+    if libc is None or not hasattr(libc, "mallinfo2"):
+        return None
+    libc.mallinfo2.argtypes, libc.mallinfo2.restype = (), _Mallinfo2
+    info = libc.mallinfo2()
+    return (info.uordblks + info.hblkhd) / 2**20
 
 
 def reuse_freed_memory() -> bool:

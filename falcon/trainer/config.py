@@ -80,6 +80,7 @@ class TrainerConfig:
     device: str = "cpu"  # torch device of the networks and the update
     num_threads: int | None = None  # torch intra-op threads (None: torch's default)
     reuse_freed_memory: bool = False  # glibc malloc keeps freed blocks for reuse: faster updates, keeps its footprint (falcon/trainer/allocator.py)
+    free_memory_slack_mib: float | None = 64.0  # RSS may pass the footprint after update 2 by this much, then malloc's free pages go back to the kernel (falcon/trainer/memory_cap.py); None: never
     validation: ValidationConfig = field(default_factory=ValidationConfig)  # end-of-training scoring
 
 
@@ -232,6 +233,8 @@ def validate_config(cfg: TrainConfig) -> TrainConfig:
         _number(f"trainer.{key}", getattr(t, key), 0.0, float("inf"))
     if t.num_threads is not None:
         _positive_int("trainer.num_threads", t.num_threads)
+    if t.free_memory_slack_mib is not None:
+        _number("trainer.free_memory_slack_mib", t.free_memory_slack_mib, 0.0, float("inf"), low_open=True)
     if not (t.device == "cpu" or t.device.startswith("cuda")):
         raise _bad("trainer.device", t.device, "cpu | cuda | cuda:N")
     if t.device.startswith("cuda"):

@@ -41,6 +41,7 @@ from falcon import keys
 from falcon.errors import FalconInputError
 from falcon.trainer.advantage import ADVANTAGE, VALUE_TARGET, compute_gae
 from falcon.trainer.allocator import reuse_freed_memory
+from falcon.trainer.memory_cap import FreeMemoryCap
 from falcon.trainer.build import EnvFactory, build_training, config_summary
 from falcon.trainer.callbacks import BatchCallback, close_callbacks, make_viz_callback
 from falcon.trainer.checkpoint import (
@@ -120,6 +121,7 @@ class PPOTrainer:
             torch.set_num_threads(t.num_threads)
         if t.reuse_freed_memory:
             reuse_freed_memory()
+        self.memory_cap = FreeMemoryCap(t.free_memory_slack_mib)
         self.checkpoints = CheckpointDir(self.run_dir / "checkpoints", keep_full=t.keep_full_checkpoints)
         resume_from = self._resume_path()
         seed_everything(cfg.seed)
@@ -212,9 +214,10 @@ class PPOTrainer:
             self._start_segment()
         t0 = time.perf_counter()
         batch = self.collection.next_batch()
+        frames = batch.numel()
         t_collect = time.perf_counter() - t0
         t_policy = self.policy_clock.take()
-        info = {"update": self.update, "frames": self.frames + batch.numel(), "run_dir": self.run_dir, "trainer": self}
+        info = {"update": self.update, "frames": self.frames + frames, "run_dir": self.run_dir, "trainer": self}
         for callback in self.callbacks:
             callback(batch, info)
         t1 = time.perf_counter()
@@ -228,14 +231,16 @@ class PPOTrainer:
         self.collection.sync_weights()  # the workers' policy copies get the new weights (local: nothing to send)
         t_sync = time.perf_counter() - t3
         scalars.update(batch_statistics(batch))
+        del batch  # (its memory is free before the cap looks at RSS)
+        scalars.update(self.memory_cap.after_update())
         self.update += 1
-        self.frames += batch.numel()
+        self.frames += frames
         self.episodes += int(scalars["episode/count"])
         total = time.perf_counter() - t0
         scalars.update({
             "time/env_s": t_collect - t_policy, "time/policy_forward_s": t_policy, "time/gae_s": t_gae,
-            "time/update_s": t_update, "time/weight_sync_s": t_sync, "fps/total": batch.numel() / total,
-            "fps/collect": batch.numel() / t_collect,
+            "time/update_s": t_update, "time/weight_sync_s": t_sync, "fps/total": frames / total,
+            "fps/collect": frames / t_collect,
             "episode/total": float(self.episodes),
         })
         return scalars
