@@ -72,6 +72,9 @@ def _train_cfg(variant: str, resolution: int, rollout: int, updates: int, thread
     cfg.trainer.checkpoint_every = 10_000
     cfg.trainer.num_threads = threads
     cfg.trainer.reuse_freed_memory = True  # (off by default; see falcon/trainer/allocator.py)
+    # the interleaved trainers share this process: one's memory cap would see the others' memory as its own
+    # growth and trim after its every update (the memory benchmark measures the cap, one trainer per process)
+    cfg.trainer.free_memory_slack_mib = None
     cfg.trainer.validation.episodes = 0
     cfg.logger.progress_bar = False
     cfg.collector.backend = backend
@@ -154,7 +157,8 @@ def run(quick: bool) -> str:
         "## Training throughput (end-to-end PPO)",
         "",
         f"Falcon config (3 SPM heads, SocialNav reward), B = {NUM_ENVS}, {HUMANS} humans per episode, "
-        f"rollout {rollout} steps, 2 epochs x 2 minibatches, trainer.reuse_freed_memory=true; "
+        f"rollout {rollout} steps, 2 epochs x 2 minibatches, trainer.reuse_freed_memory=true, "
+        "trainer.free_memory_slack_mib=null (several trainers share the process); "
         f"medians over {updates} updates after a warm-up, "
         "the updates of the rows of one variant and depth interleaved (one of each in turn). "
         "Seconds are per update; the baseline is the env alone with random actions (one process). "
