@@ -99,10 +99,10 @@ def run(quick: bool) -> str:
     return "\n".join([
         "## Memory over a long training run",
         "",
-        f"Falcon config with the tiny model at 64², B = 16, 6 humans, rollout 32, a checkpoint (and collector "
-        f"restart) every 5 updates, CSV logging, glibc's default allocator policy; the two runs side by side in "
-        f"two processes over the same {seconds / 60:.0f} minutes. RSS and malloc's live bytes (mallinfo2) sampled "
-        "after each update. Start = after the first update. Target: flat (growth near 0 MiB/h).",
+        ("Falcon config with the tiny model at 64², B = 16, 6 humans, rollout 32, a checkpoint (and collector "
+         "restart) every 5 updates, CSV logging, glibc's default allocator policy; the two runs side by side in "
+         f"two processes over the same {seconds / 60:.0f} minutes. RSS and malloc's live bytes (mallinfo2) sampled "
+         "after each update. Start = after the first update. Target: flat (growth near 0 MiB/h)."),
         "",
         table(head, rows),
     ])

@@ -8,7 +8,11 @@ import sys
 
 import pytest
 
-from falcon.trainer.allocator import _glibc_mallopt, malloc_in_use_mib, return_free_memory
+from falcon.trainer.allocator import (
+    _glibc_mallopt,
+    malloc_in_use_mib,
+    return_free_memory,
+)
 from falcon.trainer.memory_cap import FreeMemoryCap, rss_mib
 
 GLIBC = _glibc_mallopt() is not None

@@ -71,6 +71,9 @@ class FreeMemoryCap:
         self.updates += 1
         rss = rss_mib()
         if rss is None:
+            if self.slack_mib is not None:
+                log.info("no /proc here: trainer.free_memory_slack_mib has no effect (RSS cannot be read)")
+                self.slack_mib = None
             return {}
         if self.updates == self.warm_updates:
             self.footprint_mib = rss

@@ -41,7 +41,6 @@ from falcon import keys
 from falcon.errors import FalconInputError
 from falcon.trainer.advantage import ADVANTAGE, VALUE_TARGET, compute_gae
 from falcon.trainer.allocator import reuse_freed_memory
-from falcon.trainer.memory_cap import FreeMemoryCap
 from falcon.trainer.build import EnvFactory, build_training, config_summary
 from falcon.trainer.callbacks import BatchCallback, close_callbacks, make_viz_callback
 from falcon.trainer.checkpoint import (
@@ -56,6 +55,7 @@ from falcon.trainer.collectors import CollectorFailure, make_collection
 from falcon.trainer.config import TrainConfig, validate_config
 from falcon.trainer.episode_stats import batch_statistics
 from falcon.trainer.loggers import RunLogger
+from falcon.trainer.memory_cap import FreeMemoryCap
 from falcon.trainer.seeding import seed_everything, segment_seed
 
 log = logging.getLogger(__name__)
