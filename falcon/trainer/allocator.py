@@ -11,11 +11,10 @@ go back to malloc's free lists and the next update reuses them: the process
 keeps its footprint instead of handing it back between minibatches. Nothing
 computed changes.
 
-Off by default (the allocator's behaviour is the user's choice): in the
-20-minute memory benchmark (tiny model, ~990 updates) RSS grew by 261 MiB with
-it on and by 234 MiB with it off, so the growth seen there is not this
-setting's. Turn it on for speed runs (``trainer.reuse_freed_memory=true``; the
-training benchmark's rows do).
+Off by default (the allocator's behaviour is the user's choice; the heap's
+fragmentation over a long run is bounded either way by ``memory_cap.py``).
+Turn it on for speed runs (``trainer.reuse_freed_memory=true``; the training
+benchmark's rows do).
 
 Only glibc has these knobs (``mallopt``); elsewhere (macOS, musl) nothing is
 changed and :func:`reuse_freed_memory` says so by returning ``False``.
@@ -29,6 +28,7 @@ benchmark use to tell heap growth (free blocks kept) from live growth (a leak).
 from __future__ import annotations
 
 import ctypes
+import functools
 import logging
 import sys
 
@@ -43,32 +43,35 @@ TRIM_THRESHOLD_BYTES = 2**31 - 1
 _applied = False
 
 
-def _glibc():
-    """This process's C library if it is glibc, else None (musl's mallopt is a no-op stub; macOS has none)."""
-    if not sys.platform.startswith("linux"):
-        return None
-    try:
-        libc = ctypes.CDLL(None)
-    except OSError:
-        return None
-    return libc if hasattr(libc, "gnu_get_libc_version") and hasattr(libc, "mallopt") else None
-
-
-def _glibc_mallopt():
-    libc = _glibc()
-    if libc is None:
-        return None
-    mallopt = libc.mallopt
-    mallopt.argtypes, mallopt.restype = (ctypes.c_int, ctypes.c_int), ctypes.c_int
-    return mallopt
-
-
 class _Mallinfo2(ctypes.Structure):
     """glibc's ``struct mallinfo2`` (malloc.h, glibc >= 2.33): every field a size_t."""
 
     _fields_ = [(name, ctypes.c_size_t) for name in
                 ("arena", "ordblks", "smblks", "hblks", "hblkhd", "usmblks", "fsmblks", "uordblks", "fordblks",
                  "keepcost")]
+
+
+@functools.cache
+def _glibc():
+    """This process's C library if it is glibc (signatures declared), else None (musl's mallopt is a no-op stub)."""
+    if not sys.platform.startswith("linux"):
+        return None
+    try:
+        libc = ctypes.CDLL(None)
+    except OSError:
+        return None
+    if not (hasattr(libc, "gnu_get_libc_version") and hasattr(libc, "mallopt")):
+        return None
+    libc.mallopt.argtypes, libc.mallopt.restype = (ctypes.c_int, ctypes.c_int), ctypes.c_int
+    libc.malloc_trim.argtypes, libc.malloc_trim.restype = (ctypes.c_size_t,), ctypes.c_int
+    if hasattr(libc, "mallinfo2"):  # glibc >= 2.33
+        libc.mallinfo2.argtypes, libc.mallinfo2.restype = (), _Mallinfo2
+    return libc
+
+
+def _glibc_mallopt():
+    libc = _glibc()
+    return None if libc is None else libc.mallopt
 
 
 def return_free_memory() -> bool:
@@ -80,7 +83,6 @@ def return_free_memory() -> bool:
     libc = _glibc()
     if libc is None:
         return False
-    libc.malloc_trim.argtypes, libc.malloc_trim.restype = (ctypes.c_size_t,), ctypes.c_int
     libc.malloc_trim(0)
     return True
 
@@ -93,7 +95,6 @@ def malloc_in_use_mib() -> float | None:
     libc = _glibc()
     if libc is None or not hasattr(libc, "mallinfo2"):
         return None
-    libc.mallinfo2.argtypes, libc.mallinfo2.restype = (), _Mallinfo2
     info = libc.mallinfo2()
     return (info.uordblks + info.hblkhd) / 2**20
 

@@ -5,7 +5,7 @@ An update allocates and frees tensors whose sizes vary from update to update
 heap fragments: the memory in live blocks stays flat (measured: 418 MiB for
 the memory benchmark's run over 400 updates, Python objects flat too) while
 the free blocks malloc keeps between them grow (60 → 260 MiB), and RSS with
-them (+234 MiB over 20 minutes, ~990 updates). That is not a leak, but on a
+them (+265 MiB over the benchmark's 20 minutes with the cap off). That is not a leak, but on a
 machine running for days it is memory the run holds and does not use.
 
 :class:`FreeMemoryCap` measures the process's RSS after its second update (the
