@@ -28,11 +28,11 @@ import numpy as np
 from embreex import mesh_construction, rtcore_scene
 
 from benchmarks.common import table
-from falcon.envs.camera_rays import pixel_coefficients
-from falcon.envs.depth import DepthRenderer
-from falcon.envs.depth_gl import gl_available
-from falcon.envs.navgrid import build_navgrid
-from falcon.envs.procedural import generate_scene
+from falcon.sim.camera.camera_rays import pixel_coefficients
+from falcon.sim.camera.depth import DepthRenderer
+from falcon.sim.camera.depth_gl import gl_available
+from falcon.sim.navigation.navgrid import build_navgrid
+from falcon.sim.scenes.procedural import generate_scene
 
 BATCH = 16
 HUMANS = 6

@@ -46,8 +46,8 @@ from benchmarks.bench_depth import _camera_rays
 from benchmarks.common import table
 from falcon import keys
 from falcon.envs.config import EnvConfig
-from falcon.envs.datasets import data_root
-from falcon.envs.depth_gl import gl_available
+from falcon.sim.episodes.datasets import data_root
+from falcon.sim.camera.depth_gl import gl_available
 from falcon.envs.make_env import make_env, make_world
 
 BATCH = 16

@@ -14,9 +14,9 @@ from scipy import sparse
 from scipy.sparse import csgraph
 
 from benchmarks.common import median_seconds, table
-from falcon.envs.navgrid import NavGrid, build_navgrid
-from falcon.envs.occupancy import detect_floor_z, grid_frame
-from falcon.envs.procedural import generate_layout, generate_scene
+from falcon.sim.navigation.navgrid import NavGrid, build_navgrid
+from falcon.sim.navigation.occupancy import detect_floor_z, grid_frame
+from falcon.sim.scenes.procedural import generate_layout, generate_scene
 
 CELL = 0.05  # m
 TARGET_AREA = 300.0  # m²
@@ -29,7 +29,7 @@ def office_near(area_m2: float) -> int:
 
 def brute_force_rays(mesh, cell: float, robot_height: float = 1.5, min_obstacle_height: float = 0.1,
                      rows: slice | None = None) -> np.ndarray:
-    """Down/up vertical ray tests of :mod:`falcon.envs.occupancy`, every ray against every triangle."""
+    """Down/up vertical ray tests of :mod:`falcon.sim.navigation.occupancy`, every ray against every triangle."""
     floor_z = detect_floor_z(mesh)
     origin, (ny, nx) = grid_frame(mesh.bounds[:, :2], cell)
     top = floor_z + robot_height

@@ -15,11 +15,11 @@ from __future__ import annotations
 import numpy as np
 
 from benchmarks.common import median_seconds, table
-from falcon.envs.crowd import Crowd, CrowdConfig
-from falcon.envs.navgrid import build_navgrid
-from falcon.envs.obstacles import ObstacleSet, obstacles_for_navgrid
-from falcon.envs.orca import orca_step
-from falcon.envs.procedural import generate_scene
+from falcon.sim.crowd.crowd import Crowd, CrowdConfig
+from falcon.sim.navigation.navgrid import build_navgrid
+from falcon.sim.crowd.obstacles import ObstacleSet, obstacles_for_navgrid
+from falcon.sim.crowd.orca import orca_step
+from falcon.sim.scenes.procedural import generate_scene
 
 HUMANS = 6
 TARGET = 1_000_000

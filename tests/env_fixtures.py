@@ -21,13 +21,13 @@ import numpy as np
 import pytest
 
 from falcon.envs.config import EnvConfig
-from falcon.envs.episodes import Episode
+from falcon.sim.episodes.episodes import Episode
 from falcon.envs.make_env import NAVGRID_CELL, make_world
-from falcon.envs.navgrid import build_navgrid
-from falcon.envs.obstacles import ObstacleSet, obstacles_for_navgrid
-from falcon.envs.procedural import boxes_mesh
-from falcon.envs.scene import Scene
-from falcon.envs.simulator import SimWorld
+from falcon.sim.navigation.navgrid import build_navgrid
+from falcon.sim.crowd.obstacles import ObstacleSet, obstacles_for_navgrid
+from falcon.sim.scenes.boxes import boxes_mesh
+from falcon.sim.scenes.scene import Scene
+from falcon.sim.simulator import SimWorld
 
 #: dataset options of the tiny world (forwarded to the built-in dataset builder)
 TINY_EXTRA = {"num_scenes": 2, "episodes_per_scene": 4}

@@ -13,13 +13,13 @@ from __future__ import annotations
 import numpy as np
 
 from falcon.envs.config import EnvConfig
-from falcon.envs.episode_sampler import EpisodeSamplerConfig, sample_episodes
-from falcon.envs.episodes import Episode
+from falcon.sim.episodes.episode_sampler import EpisodeSamplerConfig, sample_episodes
+from falcon.sim.episodes.episodes import Episode
 from falcon.envs.make_env import make_env
-from falcon.envs.navgrid import build_navgrid
-from falcon.envs.obstacles import ObstacleSet, obstacles_from_grid
-from falcon.envs.procedural import generate_scene
-from falcon.envs.simulator import SimWorld
+from falcon.sim.navigation.navgrid import build_navgrid
+from falcon.sim.crowd.obstacles import ObstacleSet, obstacles_from_grid
+from falcon.sim.scenes.procedural import generate_scene
+from falcon.sim.simulator import SimWorld
 
 
 _SCENES: dict = {}

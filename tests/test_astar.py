@@ -14,8 +14,8 @@ from falcon import keys
 from falcon.baselines.astar import AStarConfig, AStarPolicy
 from falcon.baselines.planner import PlannerConfig, WaypointPlanner
 from falcon.baselines.policy import OracleWorld
-from falcon.envs.navgrid import NavGrid
-from falcon.envs.robot import FORWARD, STOP, TURN_LEFT, TURN_RIGHT
+from falcon.sim.navigation.navgrid import NavGrid
+from falcon.sim.robot import FORWARD, STOP, TURN_LEFT, TURN_RIGHT
 from falcon.errors import FalconInputError
 from falcon.evaluation.runner import evaluate
 

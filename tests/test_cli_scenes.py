@@ -11,7 +11,7 @@ import pytest
 from PIL import Image
 
 from falcon.cli.data import main
-from falcon.envs.procedural import generate_scene, scene_glb_bytes
+from falcon.sim.scenes.procedural import generate_scene, scene_glb_bytes
 
 
 def test_scenes_generates_deterministic_files(tmp_path, capsys):

@@ -21,7 +21,7 @@ from worker_envs import WORKER_PID, make_pid_env
 
 from falcon import keys
 from falcon.cli.train import CONF_DIR
-from falcon.envs.depth import available_cores
+from falcon.sim.camera.depth import available_cores
 from falcon.errors import FalconInputError
 from falcon.trainer.build import build_training
 from falcon.trainer.collectors import (

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from falcon.envs.crowd import DONE, REST, WALK_TO_GOAL1, Crowd, CrowdConfig
-from falcon.envs.navgrid import NavGrid
-from falcon.envs.obstacles import ObstacleSet, obstacles_for_navgrid
+from falcon.sim.crowd.crowd import DONE, REST, WALK_TO_GOAL1, Crowd, CrowdConfig
+from falcon.sim.navigation.navgrid import NavGrid
+from falcon.sim.crowd.obstacles import ObstacleSet, obstacles_for_navgrid
 from falcon.errors import FalconInputError
 
 DT = 0.25

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from falcon.cli.data import main as data_main
-from falcon.envs.datasets import BUILTIN, CASTLE_SCENE_ID, data_root, load_dataset, scenes_dir, split_dir
-from falcon.envs.episodes import load_episodes
+from falcon.sim.episodes.datasets import BUILTIN, CASTLE_SCENE_ID, data_root, load_dataset, scenes_dir, split_dir
+from falcon.sim.episodes.episodes import load_episodes
 from falcon.errors import FalconInputError
 
 TINY = dict(num_scenes=2, episodes_per_scene=3)

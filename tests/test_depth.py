@@ -12,9 +12,9 @@ import pytest
 import trimesh
 from trimesh.transformations import rotation_matrix
 
-from falcon.envs.camera_rays import pixel_coefficients
-from falcon.envs.depth import DepthRenderer
-from falcon.envs.depth_gl import gl_available
+from falcon.sim.camera.camera_rays import pixel_coefficients
+from falcon.sim.camera.depth import DepthRenderer
+from falcon.sim.camera.depth_gl import gl_available
 from falcon.errors import FalconInputError
 
 MAX_DEPTH = 10.0

@@ -9,8 +9,8 @@ import math
 import numpy as np
 import pytest
 
-from falcon.envs.episode_sampler import EpisodeSamplerConfig, sample_episodes
-from falcon.envs.episodes import (
+from falcon.sim.episodes.episode_sampler import EpisodeSamplerConfig, sample_episodes
+from falcon.sim.episodes.episodes import (
     Episode,
     default_human_speeds,
     load_episodes,
@@ -18,11 +18,11 @@ from falcon.envs.episodes import (
     save_episodes,
     yaw_to_quaternion,
 )
-from falcon.envs.navgrid import build_navgrid
-from falcon.envs.population import DEFAULT_BINS
-from falcon.envs.procedural import export_scene, generate_scene
-from falcon.envs.scene import load_scene
-from falcon.envs.topdown import scene_from_topdown
+from falcon.sim.navigation.navgrid import build_navgrid
+from falcon.sim.crowd.population import DEFAULT_BINS
+from falcon.sim.scenes.procedural import export_scene, generate_scene
+from falcon.sim.scenes.loading import load_scene
+from falcon.sim.scenes.topdown import scene_from_topdown
 from falcon.errors import FalconInputError
 
 HOME_ID = "home/home_00000.glb"
@@ -188,7 +188,7 @@ def write_records(path, records):
 
 
 def good_record(loaded, home_episodes):
-    from falcon.envs.episodes import episode_to_json
+    from falcon.sim.episodes.episodes import episode_to_json
 
     scenes, _ = loaded
     ep = next(e for e in home_episodes if e.human_num >= 1)

@@ -12,7 +12,7 @@ from gymnasium.utils.env_checker import check_env
 
 import falcon.envs  # noqa: F401  (registers falcon/SocialNav-v0)
 from falcon.envs.gym_env import ENV_ID, SocialNavGymEnv
-from falcon.envs.robot import STOP, TURN_LEFT
+from falcon.sim.robot import STOP, TURN_LEFT
 from falcon.errors import FalconInputError
 
 

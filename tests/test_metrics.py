@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from falcon.envs import metrics as M
+from falcon.sim import metrics as M
 from falcon.errors import FalconInputError
 
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from falcon.envs.navgrid import NavGrid, build_navgrid
+from falcon.sim.navigation.navgrid import NavGrid, build_navgrid
 from falcon.errors import FalconInputError
 
 CELL = 0.05

@@ -7,8 +7,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from falcon.envs.orca import OrcaParams, advance_positions, orca_step
-from falcon.envs.orca_lp import solve
+from falcon.sim.crowd.orca import OrcaParams, advance_positions, orca_step
+from falcon.sim.crowd.orca_lp import solve
 from falcon.errors import FalconInputError
 
 DT = 0.25
@@ -177,7 +177,7 @@ def test_infeasible_dense_crowd_falls_back_without_exceeding_speed():
 
 def test_matches_rvo2_step_by_step():
     pyrvo = pytest.importorskip("pyrvo", reason="RVO2 binding (pyrvo) not installed")
-    from falcon.envs.obstacles import ObstacleSet
+    from falcon.sim.crowd.obstacles import ObstacleSet
 
     rng = np.random.default_rng(7)
     errors = []

@@ -14,9 +14,9 @@ from falcon import keys
 from falcon.baselines.astar import AStarPolicy
 from falcon.baselines.orca_policy import OrcaPolicy, OrcaPolicyConfig
 from falcon.baselines.policy import OracleWorld
-from falcon.envs.navgrid import NavGrid
-from falcon.envs.obstacles import ObstacleSet, obstacles_from_grid
-from falcon.envs.robot import FORWARD, STOP, TURN_LEFT, TURN_RIGHT
+from falcon.sim.navigation.navgrid import NavGrid
+from falcon.sim.crowd.obstacles import ObstacleSet, obstacles_from_grid
+from falcon.sim.robot import FORWARD, STOP, TURN_LEFT, TURN_RIGHT
 from falcon.errors import FalconInputError
 from falcon.evaluation.runner import evaluate
 

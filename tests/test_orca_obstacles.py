@@ -8,9 +8,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from shapely.geometry import Point, Polygon
 
-from falcon.envs.navgrid import NavGrid
-from falcon.envs.obstacles import ObstaclePack, ObstacleSet, obstacles_for_navgrid, obstacles_from_grid
-from falcon.envs.orca import OrcaParams, advance_positions, orca_step
+from falcon.sim.navigation.navgrid import NavGrid
+from falcon.sim.crowd.obstacles import ObstaclePack, ObstacleSet, obstacles_for_navgrid, obstacles_from_grid
+from falcon.sim.crowd.orca import OrcaParams, advance_positions, orca_step
 from falcon.errors import FalconInputError
 
 DT = 0.25

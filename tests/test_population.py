@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from falcon.envs.population import DEFAULT_BINS, PopulationBins, humans_for_area
+from falcon.sim.crowd.population import DEFAULT_BINS, PopulationBins, humans_for_area
 from falcon.errors import FalconInputError
 
 

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 import trimesh
 
-from falcon.envs.navgrid import build_navgrid
-from falcon.envs.procedural import FAMILIES, export_scene, generate_layout, generate_scene, scene_glb_bytes
-from falcon.envs.scene import load_scene
+from falcon.sim.navigation.navgrid import build_navgrid
+from falcon.sim.scenes.procedural import FAMILIES, export_scene, generate_layout, generate_scene, scene_glb_bytes
+from falcon.sim.scenes.loading import load_scene
 from falcon.errors import FalconInputError
 
 SEEDS = range(4)
@@ -94,8 +94,8 @@ def test_bad_family_or_seed():
 
 
 def test_furniture_that_walls_off_a_pocket_is_removed():
-    from falcon.envs.layout import bsp_plan
-    from falcon.envs.procedural import Layout, _assemble, _ensure_connected
+    from falcon.sim.scenes.layout import bsp_plan
+    from falcon.sim.scenes.procedural import Layout, _assemble, _ensure_connected
 
     plan = bsp_plan(np.random.default_rng(0), 8.0, 6.0, 1, min_side=2.6, door_width=1.0, thickness=0.12)
     ring = [((2.0, 2.0, 4.0, 2.3), 0.8), ((2.0, 3.7, 4.0, 4.0), 0.8), ((2.0, 2.3, 2.3, 3.7), 0.8), ((3.7, 2.3, 4.0, 3.7), 0.8)]

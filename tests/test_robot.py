@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from falcon.envs.navgrid import NavGrid
-from falcon.envs.robot import (
+from falcon.sim.navigation.navgrid import NavGrid
+from falcon.sim.robot import (
     FORWARD,
     STOP,
     TURN_LEFT,

@@ -9,9 +9,10 @@ import numpy as np
 import pytest
 import trimesh
 
-from falcon.envs.navgrid import build_navgrid
-from falcon.envs.occupancy import detect_floor_z
-from falcon.envs.scene import frame_transform, load_scene
+from falcon.sim.navigation.navgrid import build_navgrid
+from falcon.sim.navigation.occupancy import detect_floor_z
+from falcon.sim.scenes.loading import load_scene
+from falcon.sim.scenes.scene import frame_transform
 from falcon.errors import FalconInputError
 
 

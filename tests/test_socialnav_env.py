@@ -17,7 +17,7 @@ from torchrl.envs.utils import check_env_specs
 
 from falcon import keys
 from falcon.envs.make_env import make_base_env, make_env
-from falcon.envs.robot import FORWARD, STOP, TURN_LEFT, TURN_RIGHT
+from falcon.sim.robot import FORWARD, STOP, TURN_LEFT, TURN_RIGHT
 from falcon.errors import FalconInputError
 
 
@@ -143,7 +143,7 @@ def test_episode_reward_totals_survive_partial_resets(tiny_world, tiny_data_dir)
 
 
 def test_geodesic_fields_evicted_from_the_pool_are_recomputed(tiny_world, tiny_data_dir, monkeypatch):
-    from falcon.envs import simulator
+    from falcon.sim import simulator
 
     monkeypatch.setattr(simulator, "_FIELD_CACHE_SIZE", 1)  # 3 pool rows for 2 envs and 8 episodes
     env = make_base_env(tiny_config(tiny_data_dir, num_envs=2), world=tiny_world, seed=0)

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from falcon.envs.navgrid import build_navgrid
-from falcon.envs.scene import load_scene
-from falcon.envs.topdown import blocked_rectangles, load_topdown, scene_from_topdown
+from falcon.sim.navigation.navgrid import build_navgrid
+from falcon.sim.scenes.loading import load_scene
+from falcon.sim.scenes.topdown import blocked_rectangles, load_topdown, scene_from_topdown
 from falcon.errors import FalconInputError
 
 CASTLE = "skokloster-castle_topdown_islands.npy"

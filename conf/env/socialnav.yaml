@@ -22,4 +22,4 @@ psc_distance: 1.0  # metres; PSC counts steps with every human at least this far
 renderer_threads: null  # depth ray-casting threads (null: all cores; in collection workers, each worker's share of them)
 render_terminal: false  # render the last frame of terminated episodes too (no policy or value reads it; costs ~25% at a random policy)
 renderer_backend: embree  # depth renderer: embree (pip-only ray casting) | gl (moderngl + EGL rasterisation, faster)
-extra: {}  # dataset options (falcon/envs/datasets.py DatasetOptions); on the command line: +env.extra.num_scenes=4
+extra: {}  # dataset options (falcon/sim/episodes/datasets.py DatasetOptions); on the command line: +env.extra.num_scenes=4

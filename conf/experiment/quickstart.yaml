@@ -14,8 +14,8 @@ env:
   num_envs: 8  # sub-environments
   resolution: 64  # depth image side, pixels
   max_steps: 100  # steps before truncation (the goals are near)
-  extra:  # dataset options (falcon/envs/datasets.py DatasetOptions); also used for the validation split
-    sampler:  # episode sampler options (falcon/envs/episode_sampler.py EpisodeSamplerConfig)
+  extra:  # dataset options (falcon/sim/episodes/datasets.py DatasetOptions); also used for the validation split
+    sampler:  # episode sampler options (falcon/sim/episodes/episode_sampler.py EpisodeSamplerConfig)
       min_geodesic: 1.5  # metres, nearest goal (the paper's episodes: 3 m and more)
       max_geodesic: 4.0  # metres, farthest goal
 trainer:

@@ -26,7 +26,7 @@ import numpy as np
 
 from falcon.baselines.planner import PlannerConfig, WaypointPlanner
 from falcon.baselines.policy import OraclePolicy, OracleWorld, turn_or_forward
-from falcon.envs.robot import FORWARD, STOP
+from falcon.sim.robot import FORWARD, STOP
 from falcon.errors import FalconInputError
 
 # A forward step that moved less than this share of its length counts as stuck.

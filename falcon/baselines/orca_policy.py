@@ -3,7 +3,7 @@
 Each step, per sub-environment, the robot is one ORCA agent (radius 0.25 m, max
 speed 1 m/s) among the humans, whose oracle positions and velocities (world
 frame, privileged) make them agents too (preferred velocity = current velocity),
-with the scene's obstacle polygons; :func:`falcon.envs.orca.orca_step` returns
+with the scene's obstacle polygons; :func:`falcon.sim.crowd.orca.orca_step` returns
 the robot's collision-free velocity ``v`` for all rows in one call. The
 preferred velocity points at the next A* waypoint at full speed.
 
@@ -29,9 +29,9 @@ import numpy as np
 from falcon import keys
 from falcon.baselines.astar import AStarConfig, WaypointFollower
 from falcon.baselines.policy import OracleWorld, effective_tolerance, wrap_angle
-from falcon.envs.obstacles import ObstaclePack
-from falcon.envs.orca import OrcaParams, orca_step
-from falcon.envs.robot import FORWARD, STOP, TURN_LEFT, TURN_RIGHT
+from falcon.sim.crowd.obstacles import ObstaclePack
+from falcon.sim.crowd.orca import OrcaParams, orca_step
+from falcon.sim.robot import FORWARD, STOP, TURN_LEFT, TURN_RIGHT
 from falcon.errors import FalconInputError
 
 

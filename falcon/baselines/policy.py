@@ -23,7 +23,7 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
 from falcon import keys
-from falcon.envs.robot import FORWARD, TURN_LEFT, TURN_RIGHT
+from falcon.sim.robot import FORWARD, TURN_LEFT, TURN_RIGHT
 from falcon.errors import FalconInputError
 
 
@@ -31,8 +31,8 @@ from falcon.errors import FalconInputError
 class OracleWorld:
     """What an oracle baseline knows of the world, read once from the env."""
 
-    navgrids: list  # falcon.envs.navgrid.NavGrid per scene (index = scene_index)
-    obstacle_sets: list | None  # falcon.envs.obstacles.ObstacleSet per scene, or None
+    navgrids: list  # falcon.sim.navigation.navgrid.NavGrid per scene (index = scene_index)
+    obstacle_sets: list | None  # falcon.sim.crowd.obstacles.ObstacleSet per scene, or None
     robot_radius: float = 0.25  # m
     forward_step: float = 0.25  # m per FORWARD
     turn_angle_deg: float = 10.0  # degrees per TURN_LEFT / TURN_RIGHT

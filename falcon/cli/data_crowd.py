@@ -26,7 +26,7 @@ log = logging.getLogger(__name__)
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``crowd-png`` subcommand."""
-    from falcon.envs.procedural import FAMILIES
+    from falcon.sim.scenes.procedural import FAMILIES
 
     p = sub.add_parser("crowd-png", help="simulate one crowd episode in a procedural scene and draw it (PNG)",
                        description="Run the ORCA crowd for one sampled episode and write a top-down PNG.")
@@ -42,12 +42,12 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run_crowd_png(args: argparse.Namespace) -> int:
     """Generate, simulate, draw."""
-    from falcon.envs.crowd import DONE, Crowd, CrowdConfig
-    from falcon.envs.episode_sampler import sample_episodes
-    from falcon.envs.navgrid import build_navgrid
-    from falcon.envs.obstacles import ObstacleSet, obstacles_for_navgrid
-    from falcon.envs.orca import OrcaParams
-    from falcon.envs.procedural import generate_scene
+    from falcon.sim.crowd.crowd import DONE, Crowd, CrowdConfig
+    from falcon.sim.episodes.episode_sampler import sample_episodes
+    from falcon.sim.navigation.navgrid import build_navgrid
+    from falcon.sim.crowd.obstacles import ObstacleSet, obstacles_for_navgrid
+    from falcon.sim.crowd.orca import OrcaParams
+    from falcon.sim.scenes.procedural import generate_scene
 
     if args.out.suffix.lower() != ".png":
         raise FalconInputError("the image file must end in .png", path=args.out, field="--out")

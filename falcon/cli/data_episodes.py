@@ -19,10 +19,10 @@ import numpy as np
 from tqdm import tqdm
 
 from falcon.cli.data_scenes import _non_negative_int, _positive_int
-from falcon.envs.episode_sampler import EpisodeSamplerConfig, sample_episodes
-from falcon.envs.episodes import save_episodes
-from falcon.envs.navgrid import build_navgrid
-from falcon.envs.scene import MESH_SUFFIXES, load_scene
+from falcon.sim.episodes.episode_sampler import EpisodeSamplerConfig, sample_episodes
+from falcon.sim.episodes.episodes import save_episodes
+from falcon.sim.navigation.navgrid import build_navgrid
+from falcon.sim.scenes.loading import MESH_SUFFIXES, load_scene
 from falcon.errors import FalconInputError
 
 SCENE_SUFFIXES = MESH_SUFFIXES + (".npy",)

@@ -33,8 +33,8 @@ from falcon.atomic import write_bytes
 from falcon.cli.data_scenes import _non_negative_int, _positive_int
 from falcon.envs.config import DATASETS, EnvConfig
 from falcon.envs.make_env import make_env, make_world
-from falcon.envs.robot import FORWARD, NUM_ACTIONS
-from falcon.envs.simulator import SimWorld
+from falcon.sim.robot import FORWARD, NUM_ACTIONS
+from falcon.sim.simulator import SimWorld
 from falcon.errors import FalconInputError
 
 log = logging.getLogger(__name__)

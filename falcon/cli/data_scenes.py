@@ -13,10 +13,11 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from falcon.envs.navgrid import NavGrid, build_navgrid
-from falcon.envs.procedural import FAMILIES, export_scene, generate_scene
-from falcon.envs.scene import UP_AXES, load_scene
-from falcon.envs.topdown import load_topdown
+from falcon.sim.navigation.navgrid import NavGrid, build_navgrid
+from falcon.sim.scenes.procedural import FAMILIES, export_scene, generate_scene
+from falcon.sim.scenes.loading import load_scene
+from falcon.sim.scenes.scene import UP_AXES
+from falcon.sim.scenes.topdown import load_topdown
 from falcon.atomic import atomic_path
 from falcon.errors import FalconInputError
 

@@ -1,4 +1,4 @@
-"""Simulator core (arrays only) and the TorchRL environment built on it.
+"""The TorchRL environment on the simulator core (:mod:`falcon.sim`), its reward transforms and the gymnasium wrapper.
 
 Importing this package registers the gymnasium id ``falcon/SocialNav-v0``
 (the entry point is imported only when ``gymnasium.make`` is called).

@@ -18,8 +18,9 @@ import numpy as np
 from gymnasium import spaces
 
 from falcon.envs.config import EnvConfig
-from falcon.envs.robot import NUM_ACTIONS
-from falcon.envs.simulator import SimWorld, SocialNavSimulator
+from falcon.envs.transforms.pointnav import env_pointnav_reward
+from falcon.sim.robot import NUM_ACTIONS
+from falcon.sim.simulator import SimWorld, SocialNavSimulator
 from falcon.errors import FalconInputError
 
 ENV_ID = "falcon/SocialNav-v0"
@@ -97,7 +98,7 @@ class SocialNavGymEnv(gym.Env):
             raise FalconInputError(f"action {action!r} outside 0..{NUM_ACTIONS - 1}", path=ENV_ID, field="action")
         sim = self.sim
         sim.step(np.array([int(action)]))
-        reward = float(sim.pointnav_reward()[0])
+        reward = float(env_pointnav_reward(sim)[0])
         return self._obs(), reward, bool(sim.terminated[0]), bool(sim.truncated[0]), self._info()
 
     def close(self) -> None:

@@ -13,12 +13,12 @@ from pathlib import Path
 from torchrl.envs import Compose, InitTracker, TransformedEnv
 
 from falcon.envs.config import DATASETS, EnvConfig
-from falcon.envs.datasets import load_dataset
-from falcon.envs.episodes import load_episodes
-from falcon.envs.navgrid import build_navgrid
-from falcon.envs.obstacles import ObstacleSet, obstacles_for_navgrid
-from falcon.envs.robot import RobotConfig
-from falcon.envs.simulator import SimWorld, SocialNavSimulator
+from falcon.sim.episodes.datasets import load_dataset
+from falcon.sim.episodes.episodes import load_episodes
+from falcon.sim.navigation.navgrid import build_navgrid
+from falcon.sim.crowd.obstacles import ObstacleSet, obstacles_for_navgrid
+from falcon.sim.robot import RobotConfig
+from falcon.sim.simulator import SimWorld, SocialNavSimulator
 from falcon.envs.socialnav_env import SocialNavEnv
 from falcon.envs.transforms.stack import RewardConfig, build_reward_transforms
 from falcon.errors import FalconInputError

@@ -21,9 +21,10 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from falcon import keys
-from falcon.envs.metrics import METRICS
-from falcon.envs.robot import NUM_ACTIONS
-from falcon.envs.simulator import SocialNavSimulator
+from falcon.sim.metrics import METRICS
+from falcon.envs.transforms.pointnav import env_pointnav_reward
+from falcon.sim.robot import NUM_ACTIONS
+from falcon.sim.simulator import SocialNavSimulator
 
 
 def _f32(a: np.ndarray) -> torch.Tensor:
@@ -105,7 +106,7 @@ class SocialNavEnv(EnvBase):
         out = self._observation()
         sim = self.sim
         # SPEC §4 R_pointnav for users who want it without the transform stack; else 0 (transforms add the terms)
-        reward = sim.pointnav_reward() if self.pointnav_reward else np.zeros(sim.num_envs, np.float32)
+        reward = env_pointnav_reward(sim) if self.pointnav_reward else np.zeros(sim.num_envs, np.float32)
         out.set(keys.REWARD, torch.from_numpy(reward).unsqueeze(-1))
         out.set("terminated", torch.from_numpy(sim.terminated.copy()).unsqueeze(-1))
         out.set("truncated", torch.from_numpy(sim.truncated.copy()).unsqueeze(-1))

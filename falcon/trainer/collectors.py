@@ -49,7 +49,7 @@ from torchrl.envs import Compose, EnvBase, InitTracker, Transform, TransformedEn
 
 from falcon import keys
 from falcon.envs.config import EnvConfig
-from falcon.envs.depth import available_cores
+from falcon.sim.camera.depth import available_cores
 from falcon.envs.transforms.stack import RewardConfig
 from falcon.trainer.allocator import reuse_freed_memory
 from falcon.trainer.build import EnvFactory, TrainingParts, default_env_factory

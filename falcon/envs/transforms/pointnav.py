@@ -4,12 +4,38 @@ from __future__ import annotations
 
 import dataclasses
 
+import numpy as np
 import torch
 from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
 
 from falcon import keys
 from falcon.envs.transforms.reward_term import RewardTerm, check_weight
+
+
+def pointnav_reward(geodesic_delta, success, beta_distance: float, slack: float, beta_success: float):
+    """R_pointnav = -β_d·Δd - r_slack + β_succ·I_succ, elementwise on numpy arrays or torch tensors alike.
+
+    ``geodesic_delta``: d_t - d_{t-1} in metres; ``success``: bool. Parts with
+    weight 0.0 are skipped rather than multiplied (0 * inf would be NaN).
+
+    >>> import numpy as np
+    >>> pointnav_reward(np.array([-0.25, 0.0]), np.array([False, True]), 1.5, 0.002, 10.0).round(4).tolist()
+    [0.373, 9.998]
+    """
+    value = success * 0.0 - slack
+    if beta_distance:
+        value = value - beta_distance * geodesic_delta
+    if beta_success:
+        value = value + beta_success * success
+    return value
+
+
+def env_pointnav_reward(sim) -> np.ndarray:
+    """(B,) float32 R_pointnav of a :class:`~falcon.sim.simulator.SocialNavSimulator`'s last step, ``env.pointnav_*`` weights."""
+    cfg = sim.cfg
+    return pointnav_reward(sim.geodesic_delta, sim.success, cfg.pointnav_progress, cfg.pointnav_slack,
+                           cfg.pointnav_success).astype(np.float32)
 
 
 class PointNavReward(RewardTerm):
@@ -63,11 +89,7 @@ class PointNavReward(RewardTerm):
         super().__init__()
 
     def _value(self, td: TensorDictBase) -> torch.Tensor:
-        success = td.get(self.tensor_keys.success)
-        value = torch.full(success.shape, -self.slack, dtype=torch.get_default_dtype(), device=success.device)
-        # Parts with weight 0.0 are skipped rather than multiplied: 0 * inf would be NaN.
-        if self.beta_distance:
-            value = value - self.beta_distance * td.get(self.tensor_keys.geodesic_delta).to(value.dtype)
-        if self.beta_success:
-            value = value + self.beta_success * success.to(value.dtype)
-        return value
+        dtype = torch.get_default_dtype()
+        success = td.get(self.tensor_keys.success).to(dtype)
+        delta = td.get(self.tensor_keys.geodesic_delta).to(dtype)
+        return pointnav_reward(delta, success, self.beta_distance, self.slack, self.beta_success)

@@ -19,11 +19,11 @@ How it is fast on a CPU (see ``benchmarks/bench_depth.py``):
 - embreex and the numba kernels release the GIL, so the batch is split by image
   rows over a persistent thread pool (``num_threads``); the calling thread
   renders one share itself.
-- Humans are composited analytically (:mod:`falcon.envs.cylinders`), per column
+- Humans are composited analytically (:mod:`falcon.sim.camera.cylinders`), per column
   rather than per pixel, so six humans cost a few per cent of the ray casting.
 
 ``backend="gl"`` swaps the embree ray casting for OpenGL rasterisation of the
-static scene (:mod:`falcon.envs.depth_gl`, moderngl + EGL, optional); the humans
+static scene (:mod:`falcon.sim.camera.depth_gl`, moderngl + EGL, optional); the humans
 are composited by the same kernel, and a test checks the two images agree.
 
 Embree's non-robust traversal is the default (``robust=False``): on four furnished
@@ -43,8 +43,8 @@ import numpy as np
 import trimesh
 from embreex import mesh_construction, rtcore, rtcore_scene
 
-from falcon.envs.camera_rays import fill_rays, pixel_coefficients
-from falcon.envs.cylinders import composite_rows, cylinder_columns
+from falcon.sim.camera.camera_rays import fill_rays, pixel_coefficients
+from falcon.sim.camera.cylinders import composite_rows, cylinder_columns
 from falcon.errors import FalconInputError
 
 log = logging.getLogger(__name__)
@@ -76,7 +76,7 @@ class DepthRenderer:
         num_threads: ray-casting threads (None: every core this process may use; embree backend).
         robust: embree's robust traversal (slower; removes rare single-pixel cracks on edges).
         backend: ``"embree"`` (ray casting, pip-only, the default) or ``"gl"`` (OpenGL
-            rasterisation through EGL, :mod:`falcon.envs.depth_gl`; needs moderngl and an EGL
+            rasterisation through EGL, :mod:`falcon.sim.camera.depth_gl`; needs moderngl and an EGL
             driver, checked here). Both composite the humans with the same exact kernel.
 
     ``render`` is not re-entrant: one call at a time per renderer (its buffers are reused).
@@ -134,7 +134,7 @@ class DepthRenderer:
         self._scenes = []
         self._gl = None
         if self.backend == "gl":
-            from falcon.envs.depth_gl import GLDepthRasteriser
+            from falcon.sim.camera.depth_gl import GLDepthRasteriser
 
             self._gl = GLDepthRasteriser(self._triangles, self.resolution, self.hfov_deg, self.max_depth)
             self._warm_up()

@@ -2,7 +2,7 @@
 
 Humans are closed upright cylinders (side wall, top cap, bottom cap) standing on
 the floor. The camera is level, so a ray's horizontal direction depends on the
-image column only (see :mod:`falcon.envs.camera_rays`): the ray meets a
+image column only (see :mod:`falcon.sim.camera.camera_rays`): the ray meets a
 cylinder's infinite vertical tube over an interval ``[t_in, t_out]`` that is
 solved once per (sub-environment, human, column), and meets the cylinder's
 height slab ``[floor_z, floor_z + height]`` over an interval that depends on the

@@ -271,8 +271,8 @@ def load_episodes(
     ``robot_radius`` m erosion) so the caller can reuse them. ``speed_seed`` and
     ``robot_speed`` (m/s) give the human speeds a file lacks.
     """
-    from falcon.envs.navgrid import build_navgrid
-    from falcon.envs.scene import load_scene
+    from falcon.sim.navigation.navgrid import build_navgrid
+    from falcon.sim.scenes.loading import load_scene
 
     path, scenes_dir = Path(path), Path(scenes_dir)
     scenes = {} if scenes is None else scenes

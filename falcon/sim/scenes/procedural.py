@@ -1,6 +1,6 @@
 """Seeded procedural indoor scenes: ``home``, ``office`` and ``hall`` (SPEC §2).
 
-A scene is a floor plan (:mod:`falcon.envs.layout`) turned into boxes: a floor
+A scene is a floor plan (:mod:`falcon.sim.scenes.layout`) turned into boxes: a floor
 slab, a ceiling, walls 2.5-3.0 m high with door openings >= 0.9 m and lintels,
 columns (halls) and furniture boxes of varied height (some under 0.5 m, which a
 camera at 1.25 m sees only when looking down). Boxes keep the triangle count
@@ -25,9 +25,10 @@ import numpy as np
 import trimesh
 
 from falcon.atomic import write_bytes
-from falcon.envs.layout import Plan, Rect, bsp_plan, office_plan
-from falcon.envs.navgrid import build_navgrid
-from falcon.envs.scene import Scene, frame_transform
+from falcon.sim.scenes.layout import Plan, Rect, bsp_plan, office_plan
+from falcon.sim.navigation.navgrid import build_navgrid
+from falcon.sim.scenes.boxes import boxes_mesh
+from falcon.sim.scenes.scene import Scene, frame_transform
 from falcon.errors import FalconInputError
 
 log = logging.getLogger(__name__)
@@ -240,18 +241,6 @@ def _cluster(rng, room: Rect):
 def _bounds(rects: list[Rect]) -> Rect:
     a = np.asarray(rects)
     return (a[:, 0].min(), a[:, 1].min(), a[:, 2].max(), a[:, 3].max())
-
-
-_BOX = trimesh.creation.box()  # unit cube at the origin, outward winding
-
-
-def boxes_mesh(lo: np.ndarray, hi: np.ndarray) -> trimesh.Trimesh:
-    """One mesh of ``N`` closed axis-aligned boxes ``[lo_i, hi_i]`` (12 triangles each)."""
-    lo, hi = np.asarray(lo, np.float64), np.asarray(hi, np.float64)
-    unit = _BOX.vertices + 0.5  # [0, 1]^3
-    verts = lo[:, None, :] + unit[None] * (hi - lo)[:, None, :]
-    faces = _BOX.faces[None] + 8 * np.arange(len(lo))[:, None, None]
-    return trimesh.Trimesh(verts.reshape(-1, 3), faces.reshape(-1, 3), process=False)
 
 
 def _assemble(name, layout: Layout, meta) -> Scene:

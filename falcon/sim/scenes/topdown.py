@@ -14,8 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
-from falcon.envs.procedural import boxes_mesh
-from falcon.envs.scene import Scene
+from falcon.sim.scenes.boxes import boxes_mesh
+from falcon.sim.scenes.scene import Scene
 from falcon.errors import FalconInputError
 
 FLOOR_THICKNESS = 0.1  # m, slab under the map, top at z = 0

@@ -16,12 +16,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from falcon.envs.config import EnvConfig
-from falcon.envs.crowd import Crowd, CrowdConfig
-from falcon.envs.depth import DepthRenderer
-from falcon.envs.metrics import EpisodeMetricsAccumulator, MetricsConfig
-from falcon.envs.robot import STOP, RobotConfig, RobotMotion, human_collisions
+from falcon.sim.crowd.crowd import Crowd, CrowdConfig
+from falcon.sim.camera.depth import DepthRenderer
+from falcon.sim.metrics import EpisodeMetricsAccumulator, MetricsConfig
+from falcon.sim.robot import STOP, RobotConfig, RobotMotion, human_collisions
 from falcon.errors import FalconInputError
+from falcon.sim.config import SimConfig
 
 log = logging.getLogger(__name__)
 
@@ -33,10 +33,10 @@ class SimWorld:
     """The static part of a batch: scenes with their grids, obstacles and the episodes on them."""
 
     scene_ids: list  # str, the episodes' scene_id of each scene, index = scene_index
-    scenes: list  # falcon.envs.scene.Scene, index = scene_index
-    navgrids: list  # falcon.envs.navgrid.NavGrid per scene
-    obstacle_sets: list  # falcon.envs.obstacles.ObstacleSet per scene (ORCA obstacles)
-    episodes: list  # falcon.envs.episodes.Episode
+    scenes: list  # falcon.sim.scenes.scene.Scene, index = scene_index
+    navgrids: list  # falcon.sim.navigation.navgrid.NavGrid per scene
+    obstacle_sets: list  # falcon.sim.crowd.obstacles.ObstacleSet per scene (ORCA obstacles)
+    episodes: list  # falcon.sim.episodes.episodes.Episode
     episode_scene: np.ndarray  # (n_episodes,) int64 scene index of each episode
 
     @classmethod
@@ -58,7 +58,7 @@ class SimWorld:
 class SocialNavSimulator:
     """B sub-environments over a :class:`SimWorld`, stepped with arrays."""
 
-    def __init__(self, world: SimWorld, cfg: EnvConfig, robot: RobotConfig | None = None,
+    def __init__(self, world: SimWorld, cfg: SimConfig, robot: RobotConfig | None = None,
                  crowd: CrowdConfig | None = None, seed: int = 0):
         self.cfg = cfg.validate()
         self.world = world
@@ -254,12 +254,6 @@ class SocialNavSimulator:
         """(B, M, H, 2) time-indexed futures in the robot frame; 0 where absent."""
         fut = self.to_robot_frame(self.crowd.futures(self.horizon, self.cfg.dt))
         return np.where(self.crowd.mask[:, :, None, None], fut, 0.0)
-
-    def pointnav_reward(self) -> np.ndarray:
-        """(B,) float32 SPEC §4 R_pointnav of the last step with the ``env.pointnav_*`` weights."""
-        cfg = self.cfg
-        return (-cfg.pointnav_progress * self.geodesic_delta - cfg.pointnav_slack
-                + cfg.pointnav_success * self.success).astype(np.float32)
 
     def episode_metrics(self) -> dict[str, np.ndarray]:
         values = self.metrics.values(self.success)

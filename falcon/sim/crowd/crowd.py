@@ -4,7 +4,7 @@ Each human walks ``start -> goal 1 -> goal 2`` along shortest paths on the
 scene's navigation grid (string-pulled waypoints), at its own speed; it rests at
 goal 1 for a random time and stops for good at goal 2. Its preferred velocity
 is the displacement that its *plan* (path, speed, rest) would make in one step,
-divided by ``dt``; ORCA (:mod:`falcon.envs.orca`) between the humans of a
+divided by ``dt``; ORCA (:mod:`falcon.sim.crowd.orca`) between the humans of a
 sub-environment and the scene's obstacles turns it into the actual velocity.
 With ``avoid_robot`` the robot is one more ORCA agent that the humans avoid
 (it is not moved by the crowd).
@@ -27,8 +27,8 @@ from dataclasses import dataclass, field
 import numba as nb
 import numpy as np
 
-from falcon.envs.obstacles import EMPTY_PACK, ObstaclePack, ObstacleSet
-from falcon.envs.orca import OrcaParams, _orca_env, pack_args, params_args
+from falcon.sim.crowd.obstacles import EMPTY_PACK, ObstaclePack, ObstacleSet
+from falcon.sim.crowd.orca import OrcaParams, _orca_env, pack_args, params_args
 from falcon.errors import FalconInputError
 
 log = logging.getLogger(__name__)
@@ -115,7 +115,7 @@ def _crowd_env(b, m_humans, plan, behaviour, orca_state, scratch, set_ids, obst,
     (waypoint_radius, goal_radius, on_plan_tol); ``orca_state`` = (pos, vel, pref,
     radius, max_speed, active) with the robot in the last slot; ``scratch`` =
     (planned, plan_state, plan_rest, new_vel, feasible); ``obst``/``params`` as in
-    :func:`falcon.envs.orca.pack_args` / ``params_args`` (dt is ``params[4]``).
+    :func:`falcon.sim.crowd.orca.pack_args` / ``params_args`` (dt is ``params[4]``).
     """
     path, n_pts, g1, speed, wp, phase, rest_left = plan
     waypoint_radius, goal_radius, on_plan_tol = behaviour
@@ -329,7 +329,7 @@ class Crowd:
         """The scene's grid eroded by the human radius plus ``path_clearance`` (cached per grid)."""
         hit = self._human_grids.get(id(grid))
         if hit is None or hit[0] is not grid:
-            from falcon.envs.navgrid import NavGrid
+            from falcon.sim.navigation.navgrid import NavGrid
 
             human = NavGrid.from_free_mask(grid.free, grid.origin, grid.cell,
                                            robot_radius=self.cfg.human_radius + self.cfg.path_clearance,

@@ -15,7 +15,7 @@ Computation is float64 (RVO2 is float32); given the same state the results agree
 with RVO2 to float32 precision (except where an agent touches a wall or another
 agent to within float32 resolution, where the two take different, equally valid
 branches). The kernels are numba, optionally threaded over batch elements, with
-per-batch obstacle sets (:class:`~falcon.envs.obstacles.ObstaclePack`).
+per-batch obstacle sets (:class:`~falcon.sim.crowd.obstacles.ObstaclePack`).
 """
 
 from __future__ import annotations
@@ -27,9 +27,9 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
-from falcon.envs.obstacles import EMPTY_PACK, ObstaclePack, ObstacleSet
-from falcon.envs.orca_lines import agent_lines, obstacle_lines
-from falcon.envs.orca_lp import linear_program2, linear_program3
+from falcon.sim.crowd.obstacles import EMPTY_PACK, ObstaclePack, ObstacleSet
+from falcon.sim.crowd.orca_lines import agent_lines, obstacle_lines
+from falcon.sim.crowd.orca_lp import linear_program2, linear_program3
 from falcon.errors import FalconInputError
 
 

@@ -14,7 +14,7 @@ flat arrays (:class:`RobotMotion`) and one compiled (numba) loop moves every
 robot, whichever scene it is in.
 
 >>> import numpy as np
->>> from falcon.envs.navgrid import NavGrid
+>>> from falcon.sim.navigation.navgrid import NavGrid
 >>> free = np.ones((60, 60), bool)
 >>> grid = NavGrid.from_free_mask(free, origin=(0.0, 0.0), cell=0.05)
 >>> poses, slid = step_robot(np.array([[1.5, 1.5, 0.0]]), np.array([FORWARD]), [grid], np.array([0]), RobotConfig())

@@ -7,7 +7,7 @@ views is unavoidable); the fragment shader writes the linear z-depth
 interpolated. Pixel centres are sampled as in the ray caster, so the image
 matches embree's up to triangle-edge rasterisation rules and a 1 cm near plane.
 Humans are then composited exactly by the same cylinder kernel as the embree
-path (:mod:`falcon.envs.cylinders`), so they agree bit for bit.
+path (:mod:`falcon.sim.camera.cylinders`), so they agree bit for bit.
 
 Needs ``pip install moderngl`` and an EGL driver (Debian: ``libegl1
 libegl-mesa0 libgl1-mesa-dri``; Mesa's llvmpipe runs it on the CPU, a GPU

@@ -39,13 +39,13 @@ import numpy as np
 from tqdm import tqdm
 
 from falcon.atomic import write_bytes
-from falcon.envs import procedural
-from falcon.envs.episode_sampler import EpisodeSamplerConfig, sample_episodes
-from falcon.envs.episodes import Episode, load_episodes, save_episodes
-from falcon.envs.navgrid import build_navgrid
-from falcon.envs.population import PopulationBins
-from falcon.envs.scene import load_scene
-from falcon.envs.topdown import scene_from_topdown
+from falcon.sim.scenes import procedural
+from falcon.sim.episodes.episode_sampler import EpisodeSamplerConfig, sample_episodes
+from falcon.sim.episodes.episodes import Episode, load_episodes, save_episodes
+from falcon.sim.navigation.navgrid import build_navgrid
+from falcon.sim.crowd.population import PopulationBins
+from falcon.sim.scenes.loading import load_scene
+from falcon.sim.scenes.topdown import scene_from_topdown
 from falcon.errors import FalconInputError
 
 log = logging.getLogger(__name__)
@@ -141,7 +141,7 @@ def load_dataset(name: str, split: str, root=None, *, scenes: dict | None = None
     (each episode's ``scene_id`` is its path relative to :func:`scenes_dir`)
     and the validated episodes. ``scenes`` / ``navgrids``: optional dicts the
     loader fills with the Scene and NavGrid of each scene_id (see
-    :func:`~falcon.envs.episodes.load_episodes`), so callers need not build them again.
+    :func:`~falcon.sim.episodes.episodes.load_episodes`), so callers need not build them again.
     """
     if name not in BUILTIN:
         raise FalconInputError(f"unknown dataset {name!r}; known: {', '.join(BUILTIN)}", field="dataset")

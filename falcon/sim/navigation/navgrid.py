@@ -5,7 +5,7 @@ indexed ``[iy, ix]``; cell ``(iy, ix)`` has its centre at
 ``origin + ((ix + 0.5) * cell, (iy + 0.5) * cell)``.
 
 - ``free``: floor with no geometry between ``min_obstacle_height`` and
-  ``robot_height`` above it (see :mod:`falcon.envs.occupancy`).
+  ``robot_height`` above it (see :mod:`falcon.sim.navigation.occupancy`).
 - ``navigable``: free cells whose centre is at least ``robot_radius`` from the
   nearest non-free cell (erosion by a disc, through a Euclidean distance
   transform; outside the grid counts as non-free).
@@ -307,14 +307,14 @@ def build_navgrid(
 ) -> NavGrid:
     """Navigation grid of a mesh in the project frame (z up, metres).
 
-    ``mesh``: a ``trimesh.Trimesh`` or a :class:`falcon.envs.scene.Scene`.
+    ``mesh``: a ``trimesh.Trimesh`` or a :class:`falcon.sim.scenes.scene.Scene`.
     ``cell``: grid cell side (m). ``robot_radius``: erosion radius (m).
     ``robot_height``: top of the obstacle band above the floor (m; taller than
     the 1.25 m camera so the robot never drives under a table top).
     ``min_obstacle_height``: bottom of the obstacle band (m); lower bumps are floor.
     Raises :class:`~falcon.errors.FalconInputError` for a mesh without a floor.
     """
-    from falcon.envs.occupancy import free_mask_from_mesh
+    from falcon.sim.navigation.occupancy import free_mask_from_mesh
 
     source = getattr(mesh, "source", None) or getattr(mesh, "name", None)
     tri = getattr(mesh, "mesh", mesh)

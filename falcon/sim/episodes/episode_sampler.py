@@ -4,7 +4,7 @@ Robot start and goal lie on one navigable island with a geodesic distance in
 ``[min_geodesic, max_geodesic]``; a share ``hard_share`` of the episodes (exactly
 ``round(share * num)`` of them, at random positions) must also be winding:
 geodesic / Euclidean >= ``hard_ratio``. The start yaw is uniform. The number
-of humans comes from :mod:`falcon.envs.population` by the area of the robot's
+of humans comes from :mod:`falcon.sim.crowd.population` by the area of the robot's
 island (the area the humans share with it); each human gets a start and two
 goals on that island, away from obstacles by its radius plus a margin, starts
 away from the robot's start and from each other, and a speed drawn from
@@ -19,8 +19,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from falcon.envs.episodes import HUMAN_SPEED_RANGE, Episode
-from falcon.envs.population import PopulationBins, humans_for_area
+from falcon.sim.episodes.episodes import HUMAN_SPEED_RANGE, Episode
+from falcon.sim.crowd.population import PopulationBins, humans_for_area
 from falcon.errors import FalconInputError
 
 log = logging.getLogger(__name__)

@@ -17,7 +17,7 @@ import math
 
 import numba as nb
 
-from falcon.envs.orca_lp import RVO_EPSILON, det
+from falcon.sim.crowd.orca_lp import RVO_EPSILON, det
 
 
 @nb.njit(cache=True, inline="always")
@@ -32,7 +32,7 @@ def box_dist_sq(box, node, px, py):
 def obstacle_lines(px, py, vx, vy, r, max_speed, tho, set_id, obst, lines, cand_d, cand_e, stack):
     """Write the obstacle ORCA lines of one agent to ``lines``; returns their count.
 
-    ``obst`` is :func:`falcon.envs.orca.pack_args` of an obstacle pack, ``set_id``
+    ``obst`` is :func:`falcon.sim.crowd.orca.pack_args` of an obstacle pack, ``set_id``
     the agent's set in it (-1 = none); the other arrays are scratch space.
     """
     P, U, NXT, PRV, CVX, node_vertex, node_left, node_right, node_box, node_edge, set_root, _ = obst

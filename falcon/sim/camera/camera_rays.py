@@ -14,7 +14,7 @@ per-pixel conversion, and the same unnormalised directions go to embree
 (which reports ``t`` in units of the direction's length).
 
 Horizontal ray directions depend on the column only and vertical slopes on the
-row only; :mod:`falcon.envs.cylinders` uses this to intersect upright cylinders
+row only; :mod:`falcon.sim.camera.cylinders` uses this to intersect upright cylinders
 per column instead of per pixel.
 """
 
