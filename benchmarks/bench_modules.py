@@ -8,15 +8,17 @@ For ``tiny``, ``falcon_mini`` and ``falcon`` at 64² and 128² depth:
   episode starts inside, trunk once + actor and critic heads, backward;
   once more with the three SPM heads on the same latent (Falcon's training step).
 
-Baselines in the same run: the default (NCHW, eager, fp32) against
-channels-last images and weights and against the bf16 encoder; and, for the forward pass, one intra-op
-thread (the main table's setting) against torch's default thread count. On
-the shared 2-core machine two threads oversubscribe the cores as soon as
-anything else runs (measured up to ~50× slower), and a collector's env
-stepping shares the same cores anyway.
+Baselines in the same run: the default (eager, fp32) against the bf16
+encoder; and, for the forward pass, one intra-op thread (the main table's
+setting) against torch's default thread count. On the shared 2-core machine
+two threads oversubscribe the cores as soon as anything else runs, and a
+collector's env stepping shares the same cores anyway. Each speed path on
+against off: ``bench_speed_paths.py``.
 """
 
 from __future__ import annotations
+
+import os
 
 import torch
 from tensordict import TensorDict
@@ -65,12 +67,6 @@ def _inputs(batch: tuple[int, ...], size: int, g: torch.Generator) -> TensorDict
     return td
 
 
-def _set_channels_last(net, on: bool) -> None:
-    depth = net.trunk.encoder.depth_encoder
-    depth.channels_last = on
-    depth.to(memory_format=torch.channels_last if on else torch.contiguous_format)
-
-
 def _forward(net, td: TensorDict):
     def run():
         with torch.no_grad(), set_interaction_type(InteractionType.RANDOM):
@@ -117,11 +113,15 @@ def _thread_rows(fwd_batch: int, repeats: int, warmup: int, variants, default_th
 
 def run(quick: bool) -> str:
     default_threads = torch.get_num_threads()
+    load_start = os.getloadavg()[0]
     try:
         torch.set_num_threads(1)
-        return _run(quick, default_threads)
+        text = _run(quick, default_threads)
     finally:
         torch.set_num_threads(default_threads)
+    return (text + f"\nWall-clock figures; 1-minute load average (`uptime`) {load_start:.1f} at the start, "
+            f"{os.getloadavg()[0]:.1f} at the end, on {os.cpu_count()} cores (above the core count, other jobs "
+            "shared the machine: the 2-thread column suffers most).\n")
 
 
 def _run(quick: bool, default_threads: int) -> str:
@@ -138,40 +138,33 @@ def _run(quick: bool, default_threads: int) -> str:
             step_td, seq_td = _inputs((fwd_batch,), size, g), _inputs((envs, steps), size, g)
             n_seq = envs * steps
             res = {}
-            for layout in ("nchw", "channels_last"):
-                _set_channels_last(net, layout == "channels_last")
-                res["fwd", layout] = fwd_batch / median_seconds(_forward(net, step_td), repeats, warmup)
-                res["bwd", layout] = n_seq / median_seconds(_forward_backward(net, seq_td), repeats, warmup)
-            _set_channels_last(net, False)
+            res["fwd", "fp32"] = fwd_batch / median_seconds(_forward(net, step_td), repeats, warmup)
+            res["bwd", "fp32"] = n_seq / median_seconds(_forward_backward(net, seq_td), repeats, warmup)
             set_encoder_precision(net.network, "bf16")
             res["fwd", "bf16"] = fwd_batch / median_seconds(_forward(net, step_td), repeats, warmup)
             res["bwd", "bf16"] = n_seq / median_seconds(_forward_backward(net, seq_td), repeats, warmup)
             set_encoder_precision(net.network, "fp32")
             res["spm"] = n_seq / median_seconds(_forward_backward(net, seq_td, heads), repeats, warmup)
             if variant == "tiny" and size == 64:
-                tiny64 = res["fwd", "nchw"]
+                tiny64 = res["fwd", "fp32"]
             rows.append(
                 [
                     variant,
                     f"{size}²",
                     f"{numel(net.network) / 1e6:.2f} M",
-                    f"{res['fwd', 'nchw']:,.0f}",
-                    f"{res['fwd', 'channels_last']:,.0f} ({res['fwd', 'channels_last'] / res['fwd', 'nchw']:.2f}×)",
-                    f"{res['bwd', 'nchw']:,.0f}",
-                    f"{res['bwd', 'channels_last']:,.0f} ({res['bwd', 'channels_last'] / res['bwd', 'nchw']:.2f}×)",
+                    f"{res['fwd', 'fp32']:,.0f}",
+                    f"{res['bwd', 'fp32']:,.0f}",
                     f"{res['spm']:,.0f}",
-                    f"{res['fwd', 'bf16']:,.0f} ({res['fwd', 'bf16'] / res['fwd', 'nchw']:.2f}×)",
-                    f"{res['bwd', 'bf16']:,.0f} ({res['bwd', 'bf16'] / res['bwd', 'nchw']:.2f}×)",
+                    f"{res['fwd', 'bf16']:,.0f} ({res['fwd', 'bf16'] / res['fwd', 'fp32']:.2f}×)",
+                    f"{res['bwd', 'bf16']:,.0f} ({res['bwd', 'bf16'] / res['bwd', 'fp32']:.2f}×)",
                 ]
             )
     header = [
         "variant",
         "depth",
         "policy params",
-        "fwd samples/s (NCHW)",
-        "fwd channels-last (vs NCHW)",
-        "fwd+bwd samples/s (NCHW)",
-        "fwd+bwd channels-last (vs NCHW)",
+        "fwd samples/s",
+        "fwd+bwd samples/s",
         "fwd+bwd + SPM heads",
         "fwd bf16 encoder (vs fp32)",
         "fwd+bwd bf16 encoder (vs fp32)",
@@ -186,8 +179,8 @@ def _run(quick: bool, default_threads: int) -> str:
         "trunk once + actor and critic heads + backward; the last column adds the count, position and trajectory heads. "
         f"Samples/s = steps processed per second, median of {repeats} after {warmup} warm-up; "
         f"torch {torch.__version__}, 1 intra-op thread, CPU, float32. "
-        "Baselines in the same run: NCHW eager fp32 against channels-last images and weights, and against "
-        "`model.precision=bf16` (the depth encoder under bfloat16 autocast).\n\n"
+        "Baseline in the same run: eager fp32 against `model.precision=bf16` (the depth encoder under bfloat16 "
+        "autocast). Each speed path on against off: the speed-paths section.\n\n"
         + table(header, rows)
         + f"\n\nThreads baseline (forward, batch {fwd_batch}): one intra-op thread against torch's default "
         f"({default_threads}) on this machine.\n\n"

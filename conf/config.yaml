@@ -2,7 +2,8 @@
 #   falcon-train experiment=quickstart
 #   falcon-train experiment=pointnav_pretrain
 #   falcon-train -m experiment=ablation/pointnav,ablation/falcon seed=0,1,2 init_from=PATH
-# Types, defaults and validation: falcon/trainer/config.py (TrainConfig).
+# Every key, its type, default and comment: falcon/trainer/config.py (TrainConfig: seed, resume, init_from, ...).
+# The group options below and the experiments hold only what they change (tests/test_config_defaults.py).
 defaults:
   - falcon_train_schema  # the typed schema (falcon/trainer/config.py), registered by falcon-train
   - _self_
@@ -15,11 +16,6 @@ defaults:
   - logger: csv  # where scalars go (conf/logger/)
   - viz: none  # debug stream fed from each collected batch (conf/viz/)
   - experiment: ???  # which run (conf/experiment/): a run must choose
-
-seed: 0  # seed of python / numpy / torch and of the env
-resume: false  # true: continue from the newest full checkpoint in this run's dir
-init_from: null  # policy checkpoint to start from, e.g. outputs/pointnav_pretrain/seed0/checkpoints/policy_final.pt
-reset_critic: true  # with init_from: keep a fresh critic head (the release resets it, SPEC §7)
 
 hydra:
   run:

@@ -49,7 +49,7 @@ def test_the_workers_get_the_setting(tmp_path):
     from worker_envs import make_pid_env
 
     from falcon.trainer.build import build_training
-    from falcon.trainer.collectors import worker_env_factories
+    from falcon.trainer.collection.workers import worker_env_factories
 
     cfg = tiny_config("alloc", num_envs=2)
     cfg.collector.backend, cfg.collector.num_workers = "multiprocess", 2

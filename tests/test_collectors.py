@@ -23,20 +23,18 @@ from falcon import keys
 from falcon.cli.train import CONF_DIR
 from falcon.sim.camera.depth import available_cores
 from falcon.errors import FalconInputError
+from falcon.runfiles import read_metrics
 from falcon.trainer.build import build_training
-from falcon.trainer.collectors import (
-    SeededWorkerEnv,
-    local_devices,
-    worker_env_factories,
-    worker_renderer_threads,
-)
+from falcon.trainer.collection import BACKENDS as BUILDERS
+from falcon.trainer.collection.local import LocalCollection, local_devices
+from falcon.trainer.collection.workers import SeededWorkerEnv, worker_env_factories, worker_renderer_threads
 from falcon.trainer.config import (
+    COLLECTOR_BACKENDS,
     CollectorConfig,
     register_configs,
     to_train_config,
     validate_config,
 )
-from falcon.trainer.loggers import read_metrics
 from falcon.trainer.ppo_loop import PPOTrainer
 
 BACKENDS = sorted(p.stem for p in (CONF_DIR / "collector").glob("*.yaml"))
@@ -47,10 +45,19 @@ def test_collector_group_ships_every_backend_with_every_field_commented():
     fields = {f.name for f in dataclasses.fields(CollectorConfig)}
     for name in BACKENDS:
         path = CONF_DIR / "collector" / f"{name}.yaml"
-        assert set(OmegaConf.load(path).keys()) == fields, path.name
+        assert set(OmegaConf.load(path).keys() or ()) <= fields, path.name  # a YAML holds what it changes
         for line in path.read_text().splitlines():
             if line and not line.startswith("#"):
                 assert "#" in line, f"{path.name}: {line}"
+
+
+def test_the_dispatch_table_has_one_builder_per_shipped_backend():
+    assert sorted(BUILDERS) == BACKENDS == sorted(COLLECTOR_BACKENDS)
+    assert {name: f.__module__ for name, f in BUILDERS.items()} == {
+        name: f"falcon.trainer.collection.{name}" for name in BACKENDS}  # one backend a file
+    cfg = tiny_config("local", num_envs=2, rollout=4)
+    collection = BUILDERS["local"](cfg, build_training(cfg, make_pid_env))
+    assert isinstance(collection, LocalCollection) and collection.frames_per_batch == 8
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
@@ -193,7 +200,7 @@ def test_a_killed_worker_process_is_replaced_and_the_run_goes_on(tmp_path, caplo
         if info["update"] == 0:
             os.kill(pids[0][-1], signal.SIGKILL)  # worker 1, while the learner holds the batch
 
-    with caplog.at_level(logging.WARNING, logger="falcon.trainer.collectors"):
+    with caplog.at_level(logging.WARNING, logger="falcon.trainer.collection"):
         summary = PPOTrainer(_mp_config("killed", updates=2), tmp_path, env_factory=make_pid_env,
                              callbacks=[kill]).train()
     assert summary["frames"] == 2 * 32

@@ -83,6 +83,8 @@ def test_each_experiment_composes_validates_and_instantiates(experiment):
         assert sorted(cfg.aux.heads) == ["count", "position", "trajectory"] and cfg.reward.beta_trajectory > 0
     if experiment == "pointnav_pretrain":
         assert not cfg.env.humans and cfg.reward.beta_proximity == 0 and not cfg.aux.heads
+    if experiment.startswith("ablation/"):  # a Table II row: falcon-report reads its label and place from here
+        assert cfg.label and cfg.table_row is not None
 
 
 @pytest.mark.parametrize("group", sorted(GROUP_SCHEMAS))
@@ -100,11 +102,12 @@ def test_each_group_option_composes(group):
 
 
 @pytest.mark.parametrize("group", sorted(GROUP_SCHEMAS))
-def test_group_files_declare_every_schema_field_with_a_comment(group):
+def test_group_files_set_only_schema_fields(group):
+    """A group option holds only what it changes (tests/test_config_defaults.py); every key it sets is a field."""
     fields = {f.name for f in dataclasses.fields(GROUP_SCHEMAS[group])}
     for path in (CONF_DIR / group).glob("*.yaml"):
-        declared = set(OmegaConf.load(path).keys())
-        assert declared == fields, f"{path.name}: missing {sorted(fields - declared)}, unknown {sorted(declared - fields)}"
+        unknown = sorted(set(OmegaConf.load(path).keys()) - fields)
+        assert not unknown, f"{path.name}: keys that are not {GROUP_SCHEMAS[group].__name__} fields: {unknown}"
 
 
 def test_every_yaml_key_is_commented():

@@ -1,4 +1,7 @@
-"""The encoder's speed paths compute the same function: dense small-map convs, channels-last max-pool, bf16 autocast."""
+"""The encoder's speed paths compute the same function: dense small-map convs, channels-last max-pool, bf16 autocast.
+
+Each is switched off by its config key through ``set_encoder_speed_paths`` / ``set_encoder_precision``.
+"""
 
 from __future__ import annotations
 
@@ -10,7 +13,7 @@ from torch import nn
 from falcon.errors import FalconInputError
 from falcon.modules.resnet import ChannelsLastMaxPool2d
 from falcon.modules.small_map_conv import MIN_FP32_BATCH, SmallMapConv2d, dense_tap_index, use_small_map_convs
-from falcon.modules.visual_encoder import ResNetDepthEncoder, set_encoder_precision
+from falcon.modules.visual_encoder import ResNetDepthEncoder, set_encoder_precision, set_encoder_speed_paths
 
 CASES = [  # (in, out, kernel, stride, padding, input side, bias)
     (8, 4, 3, 1, 1, 2, False),
@@ -78,8 +81,9 @@ def test_cached_dense_weight_follows_optimizer_steps_and_data_copies():
 
 def test_swap_keeps_parameters_state_dict_and_function():
     torch.manual_seed(3)
-    plain = ResNetDepthEncoder(1, 64, 64, 32, resnet_depth=18, base_planes=16, groups=8, small_map_convs=False)
-    fast = ResNetDepthEncoder(1, 64, 64, 32, resnet_depth=18, base_planes=16, groups=8, small_map_convs=True)
+    plain = ResNetDepthEncoder(1, 64, 64, 32, resnet_depth=18, base_planes=16, groups=8)
+    fast = ResNetDepthEncoder(1, 64, 64, 32, resnet_depth=18, base_planes=16, groups=8)
+    assert set_encoder_speed_paths(plain, small_map_convs=False, channels_last_pool=False) == 6  # 5 convs, 1 pool
     assert list(plain.state_dict()) == list(fast.state_dict())
     fast.load_state_dict(plain.state_dict())
     swapped = [n for n, m in fast.named_modules() if isinstance(m, SmallMapConv2d)]
@@ -93,6 +97,29 @@ def test_swap_keeps_parameters_state_dict_and_function():
     plain(depth).sum().backward()
     for (name, a), b in zip(fast.named_parameters(), plain.parameters()):
         assert torch.allclose(a.grad, b.grad, atol=1e-3, rtol=1e-3), name
+
+
+def test_switched_off_the_paths_take_pytorchs_own_kernels():
+    torch.manual_seed(8)
+    enc = ResNetDepthEncoder(1, 64, 64, 32, resnet_depth=18, base_planes=16, groups=8)
+    conv = enc.compression[0]
+    depth = torch.rand(MIN_FP32_BATCH, 1, 64, 64)
+    with torch.no_grad():
+        ref = enc(depth)
+    assert isinstance(conv, SmallMapConv2d) and conv._cache is not None  # the dense matrix was built and cached
+    pooled = enc.backbone.maxpool(torch.rand(2, 16, 8, 8, requires_grad=True))
+    assert type(pooled.grad_fn).__name__ == "_ChannelsLastMaxPoolFunctionBackward"
+    set_encoder_speed_paths(enc, small_map_convs=False, channels_last_pool=False)
+    conv._cache = None
+    with torch.no_grad():
+        off = enc(depth)
+    assert conv._cache is None and torch.allclose(off, ref, atol=1e-4)
+    pooled = enc.backbone.maxpool(torch.rand(2, 16, 8, 8, requires_grad=True))
+    assert type(pooled.grad_fn).__name__ == "MaxPool2DWithIndicesBackward0"
+    set_encoder_speed_paths(enc)  # the defaults: both on again
+    with torch.no_grad():
+        enc(depth)
+    assert conv._cache is not None
 
 
 def test_no_swap_where_maps_stay_large():

@@ -11,12 +11,12 @@ from falcon.baselines.astar import AStarPolicy
 from falcon.baselines.orca_policy import OrcaPolicy
 from falcon.errors import FalconInputError
 from falcon.evaluation.encounters import find_encounters
-from falcon.evaluation.files import (read_episodes, read_summary, read_trajectories, write_episodes, write_json,
-                                     write_trajectories)
+from falcon.evaluation.files import write_results
 from falcon.evaluation.policies import load_policy
 from falcon.evaluation.runner import evaluate
-from falcon.evaluation.summary import METRICS, format_summary, summarize
+from falcon.evaluation.summary import format_summary, summarize
 from falcon.modules.actor_critic import build_policy
+from falcon.runfiles import EPISODE_METRICS, read_episodes, read_eval_summary, read_trajectories
 from falcon.trainer.checkpoint import save_policy_checkpoint
 
 
@@ -35,7 +35,7 @@ def test_every_episode_once_in_order_and_the_same_numbers_for_the_same_seed(worl
     assert [r["episode_id"] for r in first] == [e.episode_id for e in world.episodes]
     assert first == runs[1]
     for r in first:
-        assert set(METRICS) <= set(r) and {"human_count", "episode_id", "scene_id", "end"} <= set(r)
+        assert set(EPISODE_METRICS) <= set(r) and {"human_count", "episode_id", "scene_id", "end"} <= set(r)
         assert r["human_count"] == world.episodes[r["episode_index"]].human_num
         assert (r["end"] == "success") == bool(r["success"])
         assert (r["end"] == "human_collision") <= bool(r["h_coll"])
@@ -75,12 +75,10 @@ def test_result_files_round_trip_and_leave_no_temporary_files(tmp_path, world):
     result = evaluate(env, AStarPolicy.from_env(env), num_episodes=4, record=True, progress=False)
     meta = {"method": "A*", "dataset": "test-world", "split": "test", "seed": 0}
     summary = summarize(result.records, meta)
-    write_episodes(tmp_path / "episodes.jsonl", result.records)
-    write_json(tmp_path / "summary.json", summary)
-    write_trajectories(tmp_path / "trajectories.npz", result.tracks)
+    write_results(tmp_path, result.records, summary, result.tracks)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["episodes.jsonl", "summary.json", "trajectories.npz"]
     assert read_episodes(tmp_path / "episodes.jsonl") == result.records
-    back = read_summary(tmp_path)
+    back = read_eval_summary(tmp_path)
     assert back["metrics"]["success"]["n"] == 4
     assert back["metrics"]["spl"]["mean"] == pytest.approx(np.mean([r["spl"] for r in result.records]))
     tracks = read_trajectories(tmp_path / "trajectories.npz")
@@ -128,8 +126,9 @@ def test_encounter_kinds_by_relative_heading():
 
 
 def test_summary_breaks_success_down_by_human_count(world):
-    recs = [{m: 1.0 for m in METRICS} | {"human_count": 1}, {m: 0.0 for m in METRICS} | {"human_count": 3},
-            {m: 1.0 for m in METRICS} | {"human_count": 3}]
+    recs = [{m: 1.0 for m in EPISODE_METRICS} | {"human_count": 1},
+            {m: 0.0 for m in EPISODE_METRICS} | {"human_count": 3},
+            {m: 1.0 for m in EPISODE_METRICS} | {"human_count": 3}]
     s = summarize(recs, {"method": "x"})
     assert s["by_human_count"]["3"]["success"] == {"mean": 0.5, "std": 0.5, "n": 2}
     with pytest.raises(FalconInputError):

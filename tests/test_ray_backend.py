@@ -14,10 +14,10 @@ from tensordict import TensorDict
 from trainer_helpers import tiny_config
 from worker_envs import WORKER_PID, make_pid_env
 
-from falcon.trainer.collectors import CollectorFailure
-from falcon.trainer.loggers import read_metrics
+from falcon.runfiles import read_metrics
+from falcon.trainer.collection import CollectorFailure
+from falcon.trainer.collection.ray import ensure_ray
 from falcon.trainer.ppo_loop import PPOTrainer
-from falcon.trainer.ray_backend import ensure_ray
 
 ray = pytest.importorskip("ray")
 
@@ -68,7 +68,7 @@ def test_ray_workers_collect_with_synced_weights_and_a_killed_worker_is_replaced
         if info["update"] == 2:
             ray.kill(trainer.collection.collector.remote_collectors[1])  # mid-run, while the learner holds a batch
 
-    with caplog.at_level(logging.WARNING, logger="falcon.trainer.collectors"):
+    with caplog.at_level(logging.WARNING, logger="falcon.trainer.collection"):
         summary = PPOTrainer(_ray_config("ray", updates=5), tmp_path, env_factory=make_pid_env,
                              callbacks=[check]).train()
     assert summary["frames"] == 5 * 32 and summary["updates"] == 5  # the run was not lost

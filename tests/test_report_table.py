@@ -10,9 +10,9 @@ import pytest
 
 from falcon.cli.report import main as report_main
 from falcon.errors import FalconInputError
-from falcon.evaluation.files import write_episodes, write_json, write_trajectories
 from falcon.evaluation.summary import summarize
 from falcon.reporting.table import aggregate, load_run_scores, to_csv, to_markdown
+from falcon.runfiles import write_episodes, write_json, write_trajectories
 
 
 def fake_run(folder, method, dataset, seed, successes, humans=None, track=False):

@@ -90,15 +90,3 @@ def test_small_cnn_shapes(size):
     if size >= 36:  # habitat-baselines' SimpleCNN geometry: 8x8/4, 4x4/2, 3x3/1
         s = ((size - 8) // 4 + 1 - 4) // 2 + 1 - 2
         assert enc.feature_shape == (32, s, s)
-
-
-def test_channels_last_matches_default():
-    torch.manual_seed(0)
-    enc = make_depth_encoder(get_variant("falcon_mini"), (1, 64, 64)).eval()
-    x = torch.rand(3, 1, 64, 64)
-    with torch.no_grad():
-        ref = enc(x)
-        enc.channels_last = True
-        enc.to(memory_format=torch.channels_last)
-        out = enc(x)
-    torch.testing.assert_close(out, ref, atol=1e-5, rtol=1e-4)

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from falcon.trainer.loggers import read_metrics
+from falcon.runfiles import read_metrics
 from falcon.trainer.ppo_loop import PPOTrainer
 from resume_worker import UPDATES, config, env_factory
 

@@ -1,4 +1,4 @@
-"""Checkpoints: atomic writes, policy-only loading without aux heads, full round trips, init-from."""
+"""Checkpoints: atomic writes, policy-only loading without aux heads, full round trips, init-from, misfit messages."""
 
 from __future__ import annotations
 
@@ -11,20 +11,19 @@ from tensordict import TensorDict
 
 from falcon import keys
 from falcon.errors import FalconInputError
+from falcon.evaluation.policies import load_policy
 from falcon.modules.actor_critic import build_policy
 from falcon.modules.aux_heads import build_aux_heads
+from falcon.atomic import torch_save as atomic_torch_save
+from falcon.checkpoints import build_policy_from_checkpoint, load_policy_checkpoint, save_policy_checkpoint
 from falcon.trainer.checkpoint import (
     CheckpointDir,
-    atomic_torch_save,
-    build_policy_from_checkpoint,
     capture_rng_state,
     init_policy_from,
     load_full_checkpoint,
-    load_policy_checkpoint,
     restore_full_checkpoint,
     restore_rng_state,
     save_full_checkpoint,
-    save_policy_checkpoint,
 )
 from fake_socialnav_env import FakeSocialNavEnv
 
@@ -135,11 +134,30 @@ def test_init_from_is_non_strict_and_resets_the_critic(tmp_path, env):
     assert torch.equal(fresh.critic_head.module.weight, critic_before)
     assert all(name.startswith("critic_head.") for name in report["skipped"])
     torch.testing.assert_close(_logits(fresh, env), _logits(pretrained, env))
-    # a wider network: mismatching tensors are skipped, matching ones load
-    wide = _net(env, goal_embed=8)
-    report = init_policy_from(wide, tmp_path / "pre.pt", reset_critic=False)
-    assert any("shape" in reason for reason in report["skipped"].values())
-    assert "critic_head.module.weight" in report["loaded"]
+    report = init_policy_from(_net(env), tmp_path / "pre.pt", reset_critic=False)
+    assert "critic_head.module.weight" in report["loaded"] and not report["skipped"]
+
+
+def test_weights_of_another_shape_name_the_first_tensor_and_both_shapes(tmp_path, env):
+    """init_from, resume and evaluation each say which tensor does not fit, in one line (not torch's list)."""
+    save_policy_checkpoint(tmp_path / "small.pt", _net(env))
+    wide = build_policy(env.observation_spec, env.action_spec, "tiny", hidden_size=32)
+    with pytest.raises(FalconInputError) as init_err:
+        init_policy_from(wide, tmp_path / "small.pt")
+    with pytest.raises(FalconInputError) as eval_err:  # falcon-eval policy=PATH.pt's loader
+        load_policy(str(tmp_path / "small.pt"), FakeSocialNavEnv(num_envs=2, resolution=32))
+    net = _net(env)
+    save_full_checkpoint(tmp_path / "full.pt", net=net, aux_heads=None, optimizer=torch.optim.Adam(net.parameters()),
+                         counters={"update": 2})
+    with pytest.raises(FalconInputError) as resume_err:
+        restore_full_checkpoint(load_full_checkpoint(tmp_path / "full.pt"), net=wide, aux_heads=None,
+                                optimizer=torch.optim.Adam(wide.parameters()), path=tmp_path / "full.pt")
+    fc = "'trunk.encoder_module.module.depth_encoder.fc.1.weight'"
+    assert f"tensor {fc} is (16, 512) in the checkpoint but (32, 512) in this network" in str(init_err.value)
+    assert f"tensor {fc} is (16, 512) in the checkpoint but (16, 2048) in this network" in str(eval_err.value)
+    assert f"tensor {fc} is (16, 512) in the checkpoint but (32, 512) in this network" in str(resume_err.value)
+    for err in (init_err, eval_err, resume_err):
+        assert "\n" not in str(err.value) and "Error(s) in loading" not in str(err.value)
 
 
 def test_checkpoint_dir_lists_and_prunes(tmp_path, env):
@@ -153,4 +171,4 @@ def test_checkpoint_dir_lists_and_prunes(tmp_path, env):
     assert [u for u, _ in folder.full_checkpoints()] == [4, 10]
     assert folder.latest_full().name == "full_000010.pt"
     with pytest.raises(FalconInputError, match="keep_full"):
-        CheckpointDir(tmp_path, keep_full=0)
+        CheckpointDir(tmp_path, keep_full=1)  # (a corrupt newest checkpoint needs one before it to fall back to)

@@ -10,7 +10,7 @@ import torch
 from tensordict import TensorDict
 
 from falcon.errors import FalconInputError
-from falcon.trainer.loggers import read_metrics
+from falcon.runfiles import read_metrics
 from falcon.trainer.memory_cap import rss_mib
 from falcon.trainer.ppo_loop import PPOTrainer, sequence_minibatches
 from fake_socialnav_env import make_fake_env

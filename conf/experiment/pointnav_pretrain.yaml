@@ -4,7 +4,6 @@
 # with init_from=... (non-strict, fresh critic head by default).
 defaults:
   - override /reward: pointnav
-  - override /aux: none
 
 name: pointnav_pretrain  # names the run dir
 env:

@@ -6,7 +6,6 @@
 defaults:
   - override /model: tiny
   - override /reward: pointnav
-  - override /aux: none
 
 name: quickstart  # names the run (its folder: outputs/quickstart/<date_time>)
 env:

@@ -1,4 +1,2 @@
-# No debug stream. Streams are registered in falcon/trainer/callbacks.py (VIZ_FACTORIES).
-# Schema: falcon/trainer/config.py (VizConfig).
-name: none  # the stream: none
-options: {}  # options of the chosen stream
+# No debug stream: the schema's default (falcon/trainer/config.py VizConfig). Streams are registered in
+# falcon/trainer/callbacks.py (VIZ_FACTORIES). This option changes nothing.

@@ -1,7 +1,4 @@
 # Headless rerun debug stream (falcon/viz/rerun_callback.py): open the file with `rerun FILE.rrd`.
+# Its options and their defaults: OPTIONS in falcon/viz/rerun_callback.py, each commented there; change one
+# with +viz.options.max_episodes=5. Schema: falcon/trainer/config.py (VizConfig).
 name: rerun  # the stream: rerun
-options:
-  file: debug.rrd  # file name inside the run folder
-  env_indices: [0]  # sub-environments to record
-  max_episodes: 20  # episodes written in all (~70 kB per step at 128²)
-  every: 1  # record every n-th collected batch

@@ -21,6 +21,7 @@ from tqdm import tqdm
 from falcon.cli.data_scenes import _non_negative_int, _positive_int
 from falcon.sim.episodes.episode_sampler import EpisodeSamplerConfig, sample_episodes
 from falcon.sim.episodes.episodes import save_episodes
+from falcon.sim.episodes.scene_ids import scene_path
 from falcon.sim.navigation.navgrid import build_navgrid
 from falcon.sim.scenes.loading import MESH_SUFFIXES, load_scene
 from falcon.errors import FalconInputError
@@ -71,8 +72,10 @@ def run_episodes(args: argparse.Namespace) -> int:
                                hard_share=args.hard_share)
     scenes, episodes = {}, []
     paths = find_scenes(args.scenes)
-    for path in tqdm(paths, desc="episodes", unit="scene"):
-        sid = path.relative_to(args.scenes).as_posix()
+    sids = [path.relative_to(args.scenes).as_posix() for path in paths]
+    for path, sid in zip(paths, sids):  # a link out of the folder: the loader would refuse its episodes
+        scene_path(args.scenes, sid, source=path)
+    for path, sid in tqdm(list(zip(paths, sids)), desc="episodes", unit="scene"):
         scenes[sid] = load_scene(path)
         grid = build_navgrid(scenes[sid], cell=args.cell, robot_radius=args.robot_radius)
         rng = np.random.default_rng([args.seed, zlib.crc32(f"{args.split}/{sid}".encode())])

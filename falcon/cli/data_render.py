@@ -36,6 +36,7 @@ from falcon.envs.make_env import make_env, make_world
 from falcon.sim.robot import FORWARD, NUM_ACTIONS
 from falcon.sim.simulator import SimWorld
 from falcon.errors import FalconInputError
+from falcon.runfiles import TABLE_METRICS
 
 log = logging.getLogger(__name__)
 
@@ -196,7 +197,7 @@ def draw_episode(trace: EpisodeTrace, grid, frames: int, policy: str, success_di
     ax.set_ylabel("y (m)")
     ax.legend(loc="upper right", fontsize=8, framealpha=0.8)
     m = trace.metrics
-    summary = "  ".join(f"{k} {m[k]:.2f}" for k in ("success", "spl", "stl", "psc", "h_coll") if k in m)
+    summary = "  ".join(f"{k} {m[k]:.2f}" for k in TABLE_METRICS if k in m)
     ax.set_title(f"episode {trace.episode_id} · {trace.scene_id} · {policy} · {len(trace.poses) - 1} steps, ended by {trace.end}\n"
                  f"{summary}  path {m.get('path_length', 0.0):.2f} m", fontsize=10)
     for k, t in enumerate(shown):

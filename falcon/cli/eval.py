@@ -11,7 +11,8 @@ human count, ...), ``OUT/summary.json`` (mean, std, n per metric and the run's
 meta) and, with ``record=true``, ``OUT/trajectories.npz`` for the encounter
 gallery; prints the run's table. ``falcon-report table OUT...`` aggregates runs.
 Bad input (an unknown policy, dataset or key, an empty split, a checkpoint of
-another model shape) prints one line and exits 2.
+another model shape, an ``out`` folder that cannot be written) prints one line
+and exits 2; ``out`` is checked before the evaluation starts.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ from typing import Any
 from omegaconf import MISSING, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
+from falcon.cli.out_folder import writable_folder, write_failed
 from falcon.errors import FalconInputError
 
 log = logging.getLogger("falcon.eval")
@@ -106,8 +108,7 @@ def run(cfg: EvalCliConfig, argv: list[str] | None = None) -> dict:
     import torch
 
     from falcon.envs.make_env import make_env
-    from falcon.evaluation.files import (EPISODES_FILE, SUMMARY_FILE, TRAJECTORIES_FILE, write_episodes,
-                                         write_json, write_trajectories)
+    from falcon.evaluation.files import write_results
     from falcon.evaluation.policies import check_policy_spec, checkpoint_env_hints, is_baseline, load_policy
     from falcon.evaluation.runner import evaluate
     from falcon.evaluation.summary import format_summary, summarize
@@ -124,27 +125,29 @@ def run(cfg: EvalCliConfig, argv: list[str] | None = None) -> dict:
             log.info("using the checkpoint's training resolution %s (override with env.resolution=...)", hints["resolution"])
             cfg.env = {**cfg.env, **hints}
     env_cfg = env_config(cfg)
-    torch.manual_seed(cfg.seed)
-    start = time.perf_counter()
-    env = make_env(env_cfg, seed=cfg.seed)
-    loaded = load_policy(cfg.policy, env, name=cfg.name)
-    for transform in loaded.env_transforms:
-        env.append_transform(transform)
-    result = evaluate(env, loaded.module, num_episodes=cfg.max_episodes, record=cfg.record, progress=cfg.progress)
-    seconds = time.perf_counter() - start
-    meta = {
-        "method": loaded.method, "policy": cfg.policy, "kind": loaded.kind, "dataset": cfg.dataset,
-        "split": cfg.split, "seed": cfg.seed, "num_envs": cfg.num_envs, "num_episodes": len(result.records),
-        "humans": env_cfg.humans, "env": dict(cfg.env), "seconds": round(seconds, 2), **loaded.meta,
-        "command": "falcon-eval " + " ".join(argv or []),
-    }
-    summary = summarize(result.records, meta)
     out = Path(cfg.out) if cfg.out else default_out(cfg)
-    write_episodes(out / EPISODES_FILE, result.records)
-    write_json(out / SUMMARY_FILE, summary)
-    if result.tracks is not None:
-        write_trajectories(out / TRAJECTORIES_FILE, result.tracks)
-    print(format_summary(summary))
+    with writable_folder(out, field="out"):  # before the work: an unwritable out= fails now, in one line
+        torch.manual_seed(cfg.seed)
+        start = time.perf_counter()
+        env = make_env(env_cfg, seed=cfg.seed)
+        loaded = load_policy(cfg.policy, env, name=cfg.name)
+        for transform in loaded.env_transforms:
+            env.append_transform(transform)
+        result = evaluate(env, loaded.module, num_episodes=cfg.max_episodes, record=cfg.record,
+                          progress=cfg.progress)
+        seconds = time.perf_counter() - start
+        meta = {
+            "method": loaded.method, "policy": cfg.policy, "kind": loaded.kind, "dataset": cfg.dataset,
+            "split": cfg.split, "seed": cfg.seed, "num_envs": cfg.num_envs, "num_episodes": len(result.records),
+            "humans": env_cfg.humans, "env": dict(cfg.env), "seconds": round(seconds, 2), **loaded.meta,
+            "command": "falcon-eval " + " ".join(argv or []),
+        }
+        summary = summarize(result.records, meta)
+        print(format_summary(summary))  # first: a failed write below does not lose the table
+        try:
+            write_results(out, result.records, summary, result.tracks)
+        except OSError as err:  # a full disk, a folder gone read-only
+            raise write_failed(err, out, field="out") from None
     print(f"results: {out}")
     return summary
 

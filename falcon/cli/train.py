@@ -12,24 +12,30 @@ Configs live in ``conf/`` (``config.yaml`` + groups env, reward, model, aux,
 trainer, logger, viz, experiment); each run writes ``metrics.jsonl``,
 ``summary.json``, ``logs/`` and ``checkpoints/`` in its Hydra run dir. A bad
 config value ends the run before any work with one line naming the key and
-the accepted values (exit code 2).
+the accepted values (exit code 2), and so does a run folder that cannot be
+written (a full disk, missing permissions). Ctrl-C (or SIGTERM) lets the
+current update finish, writes a full checkpoint of it and prints the command
+that resumes the run (exit code 130, SIGTERM 143); a second Ctrl-C stops at once.
 """
 
 from __future__ import annotations
 
 import logging
 import sys
+from importlib.resources import files
 from pathlib import Path
 
 from omegaconf import DictConfig
 
 from falcon.errors import FalconInputError
-from falcon.trainer.collectors import CollectorFailure
+from falcon.runfiles import TABLE_COLUMNS
+from falcon.trainer.collection import CollectorFailure
 
 log = logging.getLogger("falcon.cli.train")
 
-CONF_DIR = Path(__file__).resolve().parents[2] / "conf"
-_COLUMNS = (("success", "Suc"), ("spl", "SPL"), ("stl", "STL"), ("psc", "PSC"), ("h_coll", "H-Coll"))
+# conf/ at the repository root, installed as this package (pyproject.toml package-dir), so a wheel carries it.
+CONF_PACKAGE = "falcon.conf"
+CONF_DIR = Path(str(files(CONF_PACKAGE)))
 
 
 def format_summary(summary: dict) -> str:
@@ -43,10 +49,10 @@ def format_summary(summary: dict) -> str:
     if not rows:
         return "\n".join(lines)
     lines.append(f"metrics (%) on {source}:")
-    lines.append("| policy | episodes | " + " | ".join(label for _, label in _COLUMNS) + " |")
-    lines.append("|---|---|" + "---|" * len(_COLUMNS))
+    lines.append("| policy | episodes | " + " | ".join(label for _, label in TABLE_COLUMNS) + " |")
+    lines.append("|---|---|" + "---|" * len(TABLE_COLUMNS))
     for name, metrics in rows.items():
-        cells = [f"{100 * metrics[k]:.1f}" if k in metrics else "-" for k, _ in _COLUMNS]
+        cells = [f"{100 * metrics[k]:.1f}" if k in metrics else "-" for k, _ in TABLE_COLUMNS]
         episodes = int(metrics.get("episodes", 0)) or "-"
         lines.append(f"| {name} | {episodes} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
@@ -60,18 +66,38 @@ def run(cfg: DictConfig, run_dir: str | Path) -> dict:
     return train(to_train_config(cfg), run_dir)
 
 
+def resume_command(task_overrides, run_dir: Path) -> str:
+    """The command line that continues this run: its own overrides, its run dir (which may hold ``${now:...}``), resume=true."""
+    import shlex
+
+    args = [o for o in task_overrides if o.lstrip("+").split("=", 1)[0] != "resume"]
+    return " ".join(["falcon-train", *map(shlex.quote, [*args, f"hydra.run.dir={run_dir}"]), "resume=true"])
+
+
 def _task(cfg: DictConfig) -> None:
     from hydra.core.hydra_config import HydraConfig
 
-    run_dir = Path(HydraConfig.get().runtime.output_dir)
+    from falcon.trainer.interrupts import TrainingInterrupted
+    from falcon.trainer.run_dir import RunWriteError
+
+    hc = HydraConfig.get()
+    run_dir = Path(hc.runtime.output_dir)
     try:
         summary = run(cfg, run_dir)
-    except FalconInputError as err:
+    except (FalconInputError, RunWriteError) as err:
         print(f"falcon-train: error: {err}", file=sys.stderr)
         sys.exit(2)
     except CollectorFailure as err:  # workers kept dying: a full checkpoint was written, resume=true continues
         print(f"falcon-train: error: {err}", file=sys.stderr)
         sys.exit(3)
+    except TrainingInterrupted as stop:  # Ctrl-C / SIGTERM: the update in progress finished and was saved
+        how = "" if stop.checkpoint is not None else " (stopped at once: resuming continues from the newest full checkpoint)"
+        command = resume_command(hc.overrides.task, run_dir)
+        print(f"falcon-train: interrupted at update {stop.update}{how}; resume with: {command}", file=sys.stderr)
+        sys.exit(stop.exit_code)
+    except KeyboardInterrupt:  # before training started: nothing to save
+        print("falcon-train: interrupted before training started", file=sys.stderr)
+        sys.exit(130)
     print(format_summary(summary), flush=True)
 
 
@@ -84,7 +110,7 @@ def experiment_names(conf_dir: Path = CONF_DIR) -> list[str]:
 def usage() -> str:
     """``falcon-train --help`` before an experiment is chosen: the examples, the experiments and the config groups."""
     groups = {d.name: sorted(p.stem for p in d.glob("*.yaml")) for d in sorted(CONF_DIR.iterdir())
-              if d.is_dir() and d.name != "experiment"}
+              if d.is_dir() and d.name != "experiment" and any(d.glob("*.yaml"))}  # not __pycache__
     lines = [__doc__.strip(), "", "experiments (experiment=NAME):"]
     lines += [f"  {name}" for name in experiment_names()]
     lines += ["", "config groups (GROUP=OPTION):"]
@@ -97,6 +123,7 @@ def main() -> None:
     """Console entry point (``falcon-train = falcon.cli.train:main``)."""
     import hydra
 
+    from falcon.cli.hydra_errors import check_command_line
     from falcon.trainer.config import register_configs
 
     args = sys.argv[1:]
@@ -104,7 +131,12 @@ def main() -> None:
         print(usage())
         return
     register_configs()
-    hydra.main(config_path=str(CONF_DIR), config_name="config", version_base="1.3")(_task)()
+    try:  # before hydra.main: a bad override is one line (exit 2) and leaves no run folder
+        check_command_line(args, CONF_PACKAGE)
+    except FalconInputError as err:
+        print(f"falcon-train: error: {err}", file=sys.stderr)
+        raise SystemExit(2) from None
+    hydra.main(config_path=f"pkg://{CONF_PACKAGE}", config_name="config", version_base="1.3")(_task)()
 
 
 if __name__ == "__main__":

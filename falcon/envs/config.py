@@ -1,4 +1,4 @@
-"""Typed configuration of the SocialNav TorchRL environment (values live in conf/env/*.yaml).
+"""Typed configuration of the SocialNav TorchRL environment: every default is written here (conf/env/ holds changes).
 
 Every field has its unit in the comment. ``validate()`` raises
 :class:`~falcon.errors.FalconInputError` naming the key and the accepted values,
@@ -9,7 +9,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from falcon.envs.transforms.reward_config import RewardConfig
 from falcon.sim.config import SimConfig, invalid
+
+_REWARD = RewardConfig()  # the env's own R_pointnav weights default to the reward config's
 
 DATASETS = ("social-proc-home", "social-proc-hall")
 SPLITS = ("train", "val", "test")
@@ -25,9 +28,9 @@ class EnvConfig(SimConfig):
     scenes_dir: str | None = None  # folder the episode file's scene_id paths are relative to (episode files only)
     data_dir: str | None = None  # cache folder of the built-in datasets (default: $FALCON_DATA_DIR or ~/.cache/falcon-socialnav)
     env_reward: str = "zero"  # the env's own reward: zero (transforms add the terms) | pointnav
-    pointnav_progress: float = 1.5  # β_d, reward per metre of geodesic progress (env_reward=pointnav only)
-    pointnav_slack: float = 0.002  # r_slack, penalty per step (env_reward=pointnav only)
-    pointnav_success: float = 10.0  # β_succ, reward on success (env_reward=pointnav only)
+    pointnav_progress: float = _REWARD.beta_distance  # β_d, reward per metre of geodesic progress (env_reward=pointnav only)
+    pointnav_slack: float = _REWARD.slack  # r_slack, penalty per step (env_reward=pointnav only)
+    pointnav_success: float = _REWARD.beta_success  # β_succ, reward on success (env_reward=pointnav only)
     extra: dict = field(default_factory=dict)  # forwarded to the dataset builder (sizes), see falcon/sim/episodes/datasets.py
 
     def validate(self) -> EnvConfig:

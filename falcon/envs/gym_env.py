@@ -1,7 +1,8 @@
 """A single-environment gymnasium view of the simulator, for users outside TorchRL.
 
 ``gymnasium.make("falcon/SocialNav-v0", **EnvConfig fields)`` (after
-``import falcon.envs``) gives a ``Dict`` observation of the policy inputs only
+``import falcon``, or ``gymnasium.make("falcon:falcon/SocialNav-v0", ...)``
+without it) gives a ``Dict`` observation of the policy inputs only
 (``depth``, ``pointgoal``, ``prev_action``); privileged state (humans, futures,
 collisions, geodesic distance) is in ``info["privileged"]`` and the SPEC §8
 metrics in ``info["episode_metrics"]`` when an episode ends. The reward is the
@@ -19,11 +20,12 @@ from gymnasium import spaces
 
 from falcon.envs.config import EnvConfig
 from falcon.envs.transforms.pointnav import env_pointnav_reward
+from falcon.gym_registration import ENV_ID
 from falcon.sim.robot import NUM_ACTIONS
 from falcon.sim.simulator import SimWorld, SocialNavSimulator
 from falcon.errors import FalconInputError
 
-ENV_ID = "falcon/SocialNav-v0"
+__all__ = ["ENV_ID", "SocialNavGymEnv"]
 
 
 class SocialNavGymEnv(gym.Env):
@@ -87,6 +89,7 @@ class SocialNavGymEnv(gym.Env):
         return info
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        self._check_open("reset")
         super().reset(seed=seed)
         if seed is not None:
             self.sim.seed(seed)
@@ -94,6 +97,7 @@ class SocialNavGymEnv(gym.Env):
         return self._obs(), self._info()
 
     def step(self, action):
+        self._check_open("step")
         if not self.action_space.contains(int(action)):
             raise FalconInputError(f"action {action!r} outside 0..{NUM_ACTIONS - 1}", path=ENV_ID, field="action")
         sim = self.sim
@@ -102,6 +106,11 @@ class SocialNavGymEnv(gym.Env):
         return self._obs(), reward, bool(sim.terminated[0]), bool(sim.truncated[0]), self._info()
 
     def close(self) -> None:
-        """Stop the renderer's worker threads (and free a GL context)."""
+        """Stop the renderer's worker threads (and free a GL context); the env cannot step after this."""
+        self._closed = True
         self.sim.renderer.close()
         super().close()
+
+    def _check_open(self, call: str) -> None:
+        if getattr(self, "_closed", False):
+            raise RuntimeError(f"{ENV_ID}: {call}() after close(): create a new env")

@@ -94,6 +94,7 @@ class SocialNavEnv(EnvBase):
         self.sim.seed(0 if seed is None else int(seed))
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        self._check_open("reset")
         mask = None
         if tensordict is not None and "_reset" in tensordict.keys():
             mask = tensordict.get("_reset").reshape(self.sim.num_envs).cpu().numpy()
@@ -101,6 +102,7 @@ class SocialNavEnv(EnvBase):
         return self._observation()
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        self._check_open("step")
         action = tensordict.get(keys.ACTION).reshape(self.sim.num_envs).cpu().numpy()
         self.sim.step(action)
         out = self._observation()
@@ -156,6 +158,17 @@ class SocialNavEnv(EnvBase):
             batch_size=self.batch_size,
             device=self.device,
         )
+
+    def close(self, *, raise_if_closed: bool = True) -> None:
+        """Stop the renderer's worker threads (and free a GL context); the env cannot step after this."""
+        # (TorchRL's own is_closed starts True on an EnvBase, so it cannot tell a closed env: a flag of ours)
+        self._closed = True
+        self.sim.renderer.close()
+        super().close(raise_if_closed=raise_if_closed)
+
+    def _check_open(self, call: str) -> None:
+        if getattr(self, "_closed", False):
+            raise RuntimeError(f"SocialNavEnv: {call}() after close(): create a new env")
 
     # --- convenience -----------------------------------------------------------------
     @property

@@ -2,7 +2,7 @@
 
 ``astar`` and ``orca`` build the baselines of :mod:`falcon.baselines` for the
 env; anything else is a policy checkpoint path (``policy_*.pt`` or ``full_*.pt``
-of :mod:`falcon.trainer.checkpoint`), rebuilt from the variant it stores and
+of :mod:`falcon.checkpoints`), rebuilt from the variant it stores and
 sized by the env's specs. A learned policy needs its recurrent-state primer on
 the env: :attr:`LoadedPolicy.env_transforms` lists what to append.
 """
@@ -91,7 +91,7 @@ def load_policy(spec: str, env, name: str | None = None, baseline_config=None) -
         policy_cls = getattr(importlib.import_module(module), cls)
         policy = policy_cls.from_env(env) if baseline_config is None else policy_cls.from_env(env, cfg=baseline_config)
         return LoadedPolicy(policy, name or method, spec)
-    from falcon.trainer.checkpoint import build_policy_from_checkpoint, load_policy_checkpoint
+    from falcon.checkpoints import build_policy_from_checkpoint, load_policy_checkpoint
 
     payload = load_policy_checkpoint(spec)
     try:

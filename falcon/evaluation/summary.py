@@ -16,11 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from falcon.errors import FalconInputError
-
-#: per-episode metrics summarised, SPEC §8 first
-METRICS = ("success", "spl", "stl", "psc", "h_coll", "path_length", "num_steps")
-#: the paper's Table I columns: (record field, column title); shown in percent
-TABLE_METRICS = (("success", "Suc"), ("spl", "SPL"), ("stl", "STL"), ("psc", "PSC"), ("h_coll", "H-Coll"))
+from falcon.runfiles import EPISODE_METRICS, TABLE_COLUMNS, number
 
 
 def _stats(values) -> dict:
@@ -32,10 +28,10 @@ def summarize(records: list[dict], meta: dict) -> dict:
     """``{"meta", "metrics", "by_human_count"}``: mean and (population) std over episodes, n episodes."""
     if not records:
         raise FalconInputError("no episodes to summarise", field="episodes")
-    missing = [m for m in METRICS if m not in records[0]]
+    missing = [m for m in EPISODE_METRICS if m not in records[0]]
     if missing:
         raise FalconInputError(f"episode records lack {missing}", field="episodes")
-    metrics = {m: _stats([r[m] for r in records]) for m in METRICS}
+    metrics = {m: _stats([r[m] for r in records]) for m in EPISODE_METRICS}
     by_count: dict[str, dict] = {}
     counts = np.array([int(r.get("human_count", 0)) for r in records])
     for c in np.unique(counts):
@@ -49,7 +45,7 @@ def format_summary(summary: dict) -> str:
     meta, m = summary["meta"], summary["metrics"]
     n = m["success"]["n"]
     head = f"{meta.get('method', '?')} on {meta.get('dataset', '?')}/{meta.get('split', '?')} (seed {meta.get('seed', '?')}, {n} episodes)"
-    cols = [title for _, title in TABLE_METRICS] + ["path (m)", "steps"]
-    cells = [f"{100 * m[k]['mean']:.2f} ± {100 * m[k]['std']:.2f}" for k, _ in TABLE_METRICS]
-    cells += [f"{m['path_length']['mean']:.2f}", f"{m['num_steps']['mean']:.1f}"]
+    cols = [title for _, title in TABLE_COLUMNS] + ["path (m)", "steps"]
+    cells = [f"{100 * number(m[k]['mean']):.2f} ± {100 * number(m[k]['std']):.2f}" for k, _ in TABLE_COLUMNS]
+    cells += [f"{number(m['path_length']['mean']):.2f}", f"{number(m['num_steps']['mean']):.1f}"]
     return "\n".join([head, "| " + " | ".join(cols) + " |", "|" + "---|" * len(cols), "| " + " | ".join(cells) + " |"])

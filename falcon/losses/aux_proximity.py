@@ -21,10 +21,13 @@ from tensordict import TensorDict, TensorDictBase
 from tensordict.utils import NestedKey
 
 from falcon import keys
+from falcon.auxiliary.config import AuxConfig
 from falcon.errors import FalconInputError
 from falcon.losses.aux_common import AuxLoss, masked_mean
 
 LOSS_TYPES = ("mse", "bce")
+RISK_DISTANCE = 2.0  # d_thr, metres: humans farther than this carry no risk (Cancelli et al. 2023)
+_SECTORS = AuxConfig.num_sectors  # the compass's default sectors are the aux config's
 
 
 def _proximity(pos: torch.Tensor, mask: torch.Tensor, risk_distance: float) -> torch.Tensor:
@@ -35,7 +38,7 @@ def _proximity(pos: torch.Tensor, mask: torch.Tensor, risk_distance: float) -> t
     return torch.where(mask.to(torch.bool), prox, torch.zeros_like(prox))
 
 
-def risk_target(pos: torch.Tensor, mask: torch.Tensor, risk_distance: float = 2.0) -> torch.Tensor:
+def risk_target(pos: torch.Tensor, mask: torch.Tensor, risk_distance: float = RISK_DISTANCE) -> torch.Tensor:
     """(*batch, 1) risk = max(1 - d_min/d_thr, 0) from (*batch, M, 2) robot-frame positions and (*batch, M) mask.
 
     Examples:
@@ -48,7 +51,7 @@ def risk_target(pos: torch.Tensor, mask: torch.Tensor, risk_distance: float = 2.
 
 
 def compass_target(
-    pos: torch.Tensor, mask: torch.Tensor, num_sectors: int = 8, risk_distance: float = 2.0
+    pos: torch.Tensor, mask: torch.Tensor, num_sectors: int = _SECTORS, risk_distance: float = RISK_DISTANCE
 ) -> torch.Tensor:
     """(*batch, S) per-sector proximity: the largest max(1 - d/d_thr, 0) of the present humans in each sector.
 
@@ -97,7 +100,7 @@ class RiskLoss(AuxLoss):
     Args:
         loss_type: ``"mse"`` (the head outputs the risk) or ``"bce"`` (the head
             outputs a logit; soft-target binary cross-entropy).
-        risk_distance: d_thr, metres: humans farther than this carry no risk (default 2.0).
+        risk_distance: d_thr, metres: humans farther than this carry no risk (default :data:`RISK_DISTANCE`).
         name: overrides ``risk`` in the output keys.
 
     Returns ``loss_aux_risk`` and ``aux_risk_error`` (mean absolute error of the predicted risk).
@@ -128,7 +131,7 @@ class RiskLoss(AuxLoss):
         human_pos: NestedKey = keys.HUMAN_POS
         human_mask: NestedKey = keys.HUMAN_MASK
 
-    def __init__(self, loss_type: str = "mse", risk_distance: float = 2.0, *, name: str | None = None) -> None:
+    def __init__(self, loss_type: str = "mse", risk_distance: float = RISK_DISTANCE, *, name: str | None = None) -> None:
         self.loss_type, self.risk_distance = _check_params(loss_type, risk_distance, "aux.risk")
         super().__init__(name=name)
 
@@ -149,9 +152,9 @@ class CompassLoss(AuxLoss):
     """Social compass: regress the per-sector proximity of :func:`compass_target`.
 
     Args:
-        num_sectors: S, sectors around the robot (default 8); must match the head's output width.
+        num_sectors: S, sectors around the robot (default ``aux.num_sectors``); must match the head's output width.
         loss_type: ``"mse"`` (the head outputs proximities) or ``"bce"`` (logits).
-        risk_distance: d_thr, metres (default 2.0).
+        risk_distance: d_thr, metres (default :data:`RISK_DISTANCE`).
         name: overrides ``compass`` in the output keys.
 
     Returns ``loss_aux_compass`` and ``aux_compass_error`` (mean absolute error over sectors).
@@ -183,7 +186,8 @@ class CompassLoss(AuxLoss):
         human_mask: NestedKey = keys.HUMAN_MASK
 
     def __init__(
-        self, num_sectors: int = 8, loss_type: str = "mse", risk_distance: float = 2.0, *, name: str | None = None
+        self, num_sectors: int = _SECTORS, loss_type: str = "mse", risk_distance: float = RISK_DISTANCE, *,
+        name: str | None = None,
     ) -> None:
         self.loss_type, self.risk_distance = _check_params(loss_type, risk_distance, "aux.compass")
         if isinstance(num_sectors, bool) or not isinstance(num_sectors, int) or num_sectors < 1:

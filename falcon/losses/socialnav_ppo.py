@@ -26,6 +26,7 @@ from torch import nn
 from torchrl.modules import set_recurrent_mode
 from torchrl.objectives import ClipPPOLoss, LossModule
 
+from falcon.auxiliary.config import AuxConfig
 from falcon.errors import FalconInputError
 from falcon.losses.aux_common import AuxLoss
 
@@ -45,7 +46,7 @@ class SocialNavLoss(LossModule):
             ``keys.AUX_*`` entry its loss reads. The heads' parameters belong to
             this loss module (the optimizer sees them), not to the policy.
         beta_main: weight of the PPO terms (SPEC §6: 1.0).
-        beta_aux: weight of every auxiliary term (SPEC §6: 0.1).
+        beta_aux: weight of every auxiliary term (default: ``aux.beta_aux``, SPEC §6).
         clip_epsilon, critic_coeff, entropy_coeff, normalize_advantage: PPO
             settings (SPEC §7: 0.2, 0.5, 0.01, False).
         **ppo_kwargs: passed to :class:`~torchrl.objectives.ClipPPOLoss`
@@ -86,7 +87,7 @@ class SocialNavLoss(LossModule):
         critic_head: TensorDictModuleBase,
         aux: Mapping[str, tuple[TensorDictModuleBase, LossModule]] | None = None,
         beta_main: float = 1.0,
-        beta_aux: float = 0.1,
+        beta_aux: float = AuxConfig.beta_aux,
         clip_epsilon: float = 0.2,
         critic_coeff: float = 0.5,
         entropy_coeff: float = 0.01,

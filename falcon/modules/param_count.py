@@ -23,9 +23,9 @@ from torch import nn
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 
 from falcon import keys
+from falcon.auxiliary.registry import aux_head_names, build_aux_heads
 from falcon.errors import FalconInputError
 from falcon.modules.actor_critic import build_policy
-from falcon.modules.aux_heads import AUX_HEAD_NAMES, build_aux_heads
 from falcon.modules.variants import VARIANTS, PolicyVariant, get_variant
 
 __all__ = ["count_parameters", "numel", "main"]
@@ -40,10 +40,12 @@ def count_parameters(
     variant: str | PolicyVariant,
     image_size: int = 128,
     num_actions: int = 4,
-    aux_heads: Sequence[str] = AUX_HEAD_NAMES,
+    aux_heads: Sequence[str] | None = None,
     **variant_overrides,
 ) -> dict[str, int]:
-    """Parameters per part of ``variant`` for ``image_size``² depth; see the module docstring."""
+    """Parameters per part of ``variant`` for ``image_size``² depth (``aux_heads`` None: every registered head)."""
+    if aux_heads is None:
+        aux_heads = aux_head_names()
     obs = Composite(
         {
             keys.DEPTH: Bounded(0.0, 1.0, (1, image_size, image_size)),

@@ -5,7 +5,7 @@ LSTM -> causal episode-masked self-attention -> MLP) on the trunk's latent δ_R:
 
 - risk: ``LATENT, IS_INIT -> AUX_RISK`` ``(B, T, 1)``; target ``max(1 - d_min / d_thr, 0)``;
 - compass: ``LATENT, IS_INIT -> AUX_COMPASS`` ``(B, T, S)``, one proximity value per
-  angular sector around the robot (S = 8 by default).
+  angular sector around the robot (S: ``aux.num_sectors``).
 
 Outputs are unbounded (no squashing): a loss may regress them onto the
 ``[0, 1]`` targets with MSE or read them as logits of a sigmoid.
@@ -25,7 +25,11 @@ from tensordict.nn import TensorDictModule
 from torch import nn
 
 from falcon import keys
+from falcon.auxiliary.config import AuxConfig
 from falcon.modules.sequence_head import EpisodeSequenceHead
+
+# the defaults are the aux config's (one place each)
+_SECTORS, _HIDDEN, _HEADS = AuxConfig.num_sectors, AuxConfig.hidden_size, AuxConfig.num_heads
 
 __all__ = ["RiskHead", "CompassHead", "make_risk_head", "make_compass_head"]
 
@@ -33,7 +37,7 @@ __all__ = ["RiskHead", "CompassHead", "make_risk_head", "make_compass_head"]
 class RiskHead(nn.Module):
     """δ_R -> one collision-risk value per step."""
 
-    def __init__(self, latent_size: int, hidden_size: int = 128, num_heads: int = 4):
+    def __init__(self, latent_size: int, hidden_size: int = _HIDDEN, num_heads: int = _HEADS):
         super().__init__()
         self.body = EpisodeSequenceHead(latent_size, 1, hidden_size, num_heads=num_heads)
 
@@ -44,7 +48,7 @@ class RiskHead(nn.Module):
 class CompassHead(nn.Module):
     """δ_R -> per-sector proximity around the robot (S sectors)."""
 
-    def __init__(self, latent_size: int, num_sectors: int = 8, hidden_size: int = 128, num_heads: int = 4):
+    def __init__(self, latent_size: int, num_sectors: int = _SECTORS, hidden_size: int = _HIDDEN, num_heads: int = _HEADS):
         super().__init__()
         self.num_sectors = num_sectors
         self.body = EpisodeSequenceHead(latent_size, num_sectors, hidden_size, num_heads=num_heads)
@@ -53,13 +57,13 @@ class CompassHead(nn.Module):
         return self.body(latent, is_init)
 
 
-def make_risk_head(latent_size: int, hidden_size: int = 128, num_heads: int = 4) -> TensorDictModule:
-    """``LATENT, IS_INIT -> AUX_RISK``."""
-    return TensorDictModule(RiskHead(latent_size, hidden_size, num_heads), in_keys=[keys.LATENT, keys.IS_INIT], out_keys=[keys.AUX_RISK])
+def make_risk_head(latent_size: int, **sizes) -> TensorDictModule:
+    """``LATENT, IS_INIT -> AUX_RISK``; ``sizes`` as :class:`RiskHead`'s."""
+    return TensorDictModule(RiskHead(latent_size, **sizes), in_keys=[keys.LATENT, keys.IS_INIT], out_keys=[keys.AUX_RISK])
 
 
-def make_compass_head(latent_size: int, num_sectors: int = 8, hidden_size: int = 128, num_heads: int = 4) -> TensorDictModule:
-    """``LATENT, IS_INIT -> AUX_COMPASS``."""
+def make_compass_head(latent_size: int, **sizes) -> TensorDictModule:
+    """``LATENT, IS_INIT -> AUX_COMPASS``; ``sizes`` as :class:`CompassHead`'s."""
     return TensorDictModule(
-        CompassHead(latent_size, num_sectors, hidden_size, num_heads), in_keys=[keys.LATENT, keys.IS_INIT], out_keys=[keys.AUX_COMPASS]
+        CompassHead(latent_size, **sizes), in_keys=[keys.LATENT, keys.IS_INIT], out_keys=[keys.AUX_COMPASS]
     )

@@ -122,16 +122,23 @@ class _ChannelsLastMaxPoolFunction(torch.autograd.Function):
 class ChannelsLastMaxPool2d(nn.MaxPool2d):
     """``nn.MaxPool2d`` whose forward runs in channels-last memory; output in the input's layout.
 
-    PyTorch's CPU max-pool over contiguous NCHW maps is slow: at 64² depth
-    (ResNet stem output 32×32×32, bf16) its forward is 4.5× slower than in
-    channels-last, more than the two layout copies cost. With gradients the
-    forward keeps the indices (the same flat positions in either layout) and
-    the backward is PyTorch's NCHW max-pool backward from them, so outputs and
-    gradients are identical to ``nn.MaxPool2d``'s (tested).
+    PyTorch's CPU max-pool over contiguous NCHW maps is slow, more than the
+    two layout copies cost (BENCHMARKS.md "Speed paths", the rows
+    ``model.channels_last_pool``; off, :attr:`channels_last` False, this
+    is a plain ``nn.MaxPool2d``). With gradients the forward keeps the indices
+    (the same flat positions in either layout) and the backward is PyTorch's
+    NCHW max-pool backward from them, so outputs and gradients are identical
+    to ``nn.MaxPool2d``'s (tested).
     """
 
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        #: whether the forward runs in channels-last memory (model.channels_last_pool)
+        self.channels_last = True
+
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        if x.dim() != 4 or self.return_indices or x.is_contiguous(memory_format=torch.channels_last):
+        if not self.channels_last or x.dim() != 4 or self.return_indices \
+                or x.is_contiguous(memory_format=torch.channels_last):
             return super().forward(x)
         if torch.is_grad_enabled() and x.requires_grad:
             return _ChannelsLastMaxPoolFunction.apply(x, self)
@@ -183,7 +190,6 @@ class ResNet(nn.Module):
         self.layer3 = self._make_stage(block, groups, base_planes * 4, layers[2], stride=2)
         self.layer4 = self._make_stage(block, groups, base_planes * 8, layers[3], stride=2)
         self.final_channels = self._inplanes
-        self.spatial_reduction = 32
 
     def _make_stage(self, block, groups: int, planes: int, blocks: int, stride: int) -> nn.Sequential:
         downsample = None

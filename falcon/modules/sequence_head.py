@@ -7,14 +7,15 @@ Every auxiliary head (count, position, trajectory, risk, compass) is one
 1. cuts each row into episode segments at ``is_init`` (:mod:`~falcon.modules.segments`)
    and groups them by length (``EpisodeSegments.by_length``: a fresh policy's
    episodes last a few steps, so padding all to the longest would run the
-   LSTM over up to 5x more steps than there are; measured in BENCHMARKS.md);
+   LSTM over many more steps than there are). A speed path, switched by
+   ``aux.group_by_length`` (:func:`set_length_grouping`; off: every segment
+   padded to the batch's longest), on/off in BENCHMARKS.md "Speed paths";
 2. runs its LSTM over each segment from a zero state, with segments padded
    at their end (within their group): a forward direction never reads the padding before a valid
    step, and a bidirectional LSTM's reverse direction runs forward over each
    segment flipped in place (so it starts at the episode's last step in the
    batch, not in the padding or the next episode). No packed sequences: on CPU
-   those take PyTorch's step-by-step path, 4-6x slower than the fused one
-   (measured, trajectory-head sizes; BENCHMARKS.md);
+   those take PyTorch's step-by-step path instead of the fused one;
 3. applies :class:`~falcon.modules.attention.EpisodeSelfAttention` inside each
    segment, with a residual connection and LayerNorm;
 4. maps every step through a 2-layer MLP.
@@ -38,7 +39,7 @@ from torch.func import functional_call
 from falcon.modules.attention import EpisodeSelfAttention
 from falcon.modules.segments import EpisodeSegments
 
-__all__ = ["EpisodeSequenceHead"]
+__all__ = ["EpisodeSequenceHead", "set_length_grouping"]
 
 
 class EpisodeSequenceHead(nn.Module):
@@ -76,6 +77,8 @@ class EpisodeSequenceHead(nn.Module):
         self.attention = EpisodeSelfAttention(width, num_heads, causal=not bidirectional if causal is None else causal)
         self.norm = nn.LayerNorm(width)
         self.mlp = nn.Sequential(nn.Linear(width, hidden_size), nn.ReLU(inplace=True), nn.Linear(hidden_size, out_features))
+        #: run segments in groups of similar length (aux.group_by_length); off, all padded to the longest
+        self.group_by_length = True
 
     def forward(self, x: torch.Tensor, is_init: torch.Tensor) -> torch.Tensor:
         """``x`` ``(.., T, F)`` with ``is_init`` ``(.., T[, 1])`` -> ``(.., T, out)``; ``(B, F)`` -> ``(B, out)``."""
@@ -87,8 +90,8 @@ class EpisodeSequenceHead(nn.Module):
         x = x.reshape(-1, lead[-1], x.shape[-1])
         is_init = is_init.reshape(x.shape[0], x.shape[1])
         seg = EpisodeSegments.from_is_init(is_init)
-        groups = seg.by_length()
-        if len(groups) == 1:
+        groups = seg.by_length() if self.group_by_length else []
+        if len(groups) <= 1:
             y = self._segments(seg.pad(x), seg).reshape(-1, self.out_features)
         else:  # each length group padded to its own longest segment; steps back in order
             flat = x.flatten(0, 1)
@@ -120,6 +123,14 @@ class EpisodeSequenceHead(nn.Module):
                 outputs.append(_gather_steps(out, flip) if reverse else out)
             h = torch.cat(outputs, dim=-1)
         return h
+
+
+def set_length_grouping(module: nn.Module, on: bool) -> int:
+    """Sets ``group_by_length`` of every :class:`EpisodeSequenceHead` inside ``module``; returns how many."""
+    heads = [m for m in module.modules() if isinstance(m, EpisodeSequenceHead)]
+    for m in heads:
+        m.group_by_length = bool(on)
+    return len(heads)
 
 
 def _gather_steps(x: torch.Tensor, index: torch.Tensor) -> torch.Tensor:

@@ -4,14 +4,16 @@ The last ResNet stage at 64² depth works on 2×2 maps (4×4 at 128²). There a
 3×3 convolution is better written as what it is: a dense linear map from the
 ``C·h·w`` input values to the ``O·oh·ow`` outputs whose matrix repeats the
 kernel's taps (zero where a tap falls in the padding). oneDNN's convolutions
-are tuned for large maps; on 2×2 maps with a batch of 1,024 their backward pass
-(measured on this project's 2-core Xeon with AMX, bf16) is 5–6× slower than
-the single GEMM, which is also what autocast runs on the AMX tiles.
+are tuned for large maps; the single GEMM is also what autocast runs on the
+AMX tiles. What it gains, on and off in one run: BENCHMARKS.md "Speed
+paths", the rows ``model.small_map_convs``.
 
 :class:`SmallMapConv2d` is an ``nn.Conv2d`` (same parameters, same state-dict
 keys, checkpoints load either way) that takes the dense path on the CPU when
 its input has exactly the spatial size it was built for and falls back to
-``F.conv2d`` otherwise (on GPUs cuDNN handles small maps well). Without gradients (rollouts, evaluation) the dense matrix is cached
+``F.conv2d`` otherwise (on GPUs cuDNN handles small maps well), or always
+when its :attr:`~SmallMapConv2d.dense` flag is off (``model.small_map_convs=false``,
+set through :func:`falcon.modules.visual_encoder.set_encoder_speed_paths`). Without gradients (rollouts, evaluation) the dense matrix is cached
 until the weight changes (its version counter moves with every optimizer step
 or ``load_state_dict``). :func:`use_small_map_convs` swaps the convs of a
 network whose output map is small enough, found by one probe forward.
@@ -31,7 +33,7 @@ from torch import nn
 
 __all__ = ["SmallMapConv2d", "use_small_map_convs", "dense_supported", "dense_tap_index", "MAX_OUTPUT_CELLS", "MIN_FP32_BATCH"]
 
-#: largest output map (oh·ow cells) that takes the dense path; measured: 2×2 outputs gain 2–6×, 4×4 lose
+#: largest output map (oh·ow cells) that takes the dense path (4×4 outputs lost to oneDNN when measured)
 MAX_OUTPUT_CELLS = 4
 #: in plain fp32 the dense path pays off from this batch size on (at 16 oneDNN's conv is faster); under autocast always
 MIN_FP32_BATCH = 64
@@ -75,6 +77,8 @@ class SmallMapConv2d(nn.Conv2d):
         onehot = F.one_hot(index, kk + 1)[..., :kk].permute(2, 0, 1).float()  # (k, Q, P)
         self.register_buffer("tap_onehot", onehot, persistent=False)
         self._cache: tuple[tuple, torch.Tensor] | None = None
+        #: whether the dense path may run (model.small_map_convs); off, this is a plain nn.Conv2d
+        self.dense = True
 
     @classmethod
     def from_conv(cls, conv: nn.Conv2d, input_hw: tuple[int, int]) -> "SmallMapConv2d":
@@ -108,7 +112,7 @@ class SmallMapConv2d(nn.Conv2d):
         return self._cache[1]
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        if not self.dense_ok or x.dim() != 4 or x.device.type != "cpu" or tuple(x.shape[-2:]) != self.input_hw \
+        if not (self.dense and self.dense_ok) or x.dim() != 4 or x.device.type != "cpu" or tuple(x.shape[-2:]) != self.input_hw \
                 or (x.shape[0] < MIN_FP32_BATCH and not torch.is_autocast_enabled(x.device.type)):
             return super().forward(x)
         if torch.is_grad_enabled() and self.weight.requires_grad:
@@ -144,7 +148,6 @@ def use_small_map_convs(net: nn.Module, example: torch.Tensor, max_output_cells:
     for name, (in_hw, out_hw) in sizes.items():
         conv = net.get_submodule(name)
         # a 1x1 conv is already one small GEMM per cell: oneDNN beats its mostly-zero dense matrix
-        # (measured at 64² depth, the stride-2 shortcut of the last stage: 14 vs 23 ms fwd+bwd, batch 1,024, bf16)
         if out_hw[0] * out_hw[1] > max_output_cells or not dense_supported(conv) or conv.kernel_size == (1, 1):
             continue
         parent_name, _, attr = name.rpartition(".")

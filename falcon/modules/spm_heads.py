@@ -35,7 +35,12 @@ from tensordict.nn import TensorDictModule
 from torch import nn
 
 from falcon import keys
+from falcon.auxiliary.config import AuxConfig
 from falcon.modules.sequence_head import EpisodeSequenceHead
+from falcon.sim.config import SimConfig
+
+# the defaults are the configs' (one place each): M and H of the env, widths of the aux group
+_M, _H, _HIDDEN, _HEADS = SimConfig.max_humans, SimConfig.future_horizon, AuxConfig.hidden_size, AuxConfig.num_heads
 
 __all__ = ["CountHead", "PositionHead", "TrajectoryHead", "make_count_head", "make_position_head", "make_trajectory_head"]
 
@@ -49,7 +54,7 @@ def count_one_hot(count: torch.Tensor, max_humans: int) -> torch.Tensor:
 class CountHead(nn.Module):
     """δ_R -> logits over 0..M humans."""
 
-    def __init__(self, latent_size: int, max_humans: int = 6, hidden_size: int = 128, num_heads: int = 4):
+    def __init__(self, latent_size: int, max_humans: int = _M, hidden_size: int = _HIDDEN, num_heads: int = _HEADS):
         super().__init__()
         self.max_humans = max_humans
         self.body = EpisodeSequenceHead(latent_size, max_humans + 1, hidden_size, num_heads=num_heads)
@@ -61,7 +66,7 @@ class CountHead(nn.Module):
 class PositionHead(nn.Module):
     """(δ_R, N) -> M×2 current human positions (robot frame, metres)."""
 
-    def __init__(self, latent_size: int, max_humans: int = 6, hidden_size: int = 128, num_heads: int = 4):
+    def __init__(self, latent_size: int, max_humans: int = _M, hidden_size: int = _HIDDEN, num_heads: int = _HEADS):
         super().__init__()
         self.max_humans = max_humans
         self.body = EpisodeSequenceHead(latent_size + max_humans + 1, max_humans * 2, hidden_size, num_heads=num_heads)
@@ -77,11 +82,11 @@ class TrajectoryHead(nn.Module):
     def __init__(
         self,
         latent_size: int,
-        max_humans: int = 6,
-        horizon: int = 5,
-        hidden_size: int = 128,
-        num_heads: int = 4,
-        lstm_layers: int = 2,
+        max_humans: int = _M,
+        horizon: int = _H,
+        hidden_size: int = _HIDDEN,
+        num_heads: int = _HEADS,
+        lstm_layers: int = 2,  # SPEC §6: a 2-layer bidirectional LSTM
     ):
         super().__init__()
         self.max_humans, self.horizon = max_humans, horizon
@@ -100,30 +105,28 @@ class TrajectoryHead(nn.Module):
         return positions.unsqueeze(-2) + offsets
 
 
-def make_count_head(latent_size: int, max_humans: int = 6, hidden_size: int = 128, num_heads: int = 4) -> TensorDictModule:
-    """``LATENT, IS_INIT -> AUX_COUNT_LOGITS`` (see the module docstring)."""
+def make_count_head(latent_size: int, **sizes) -> TensorDictModule:
+    """``LATENT, IS_INIT -> AUX_COUNT_LOGITS`` (see the module docstring); ``sizes`` as :class:`CountHead`'s."""
     return TensorDictModule(
-        CountHead(latent_size, max_humans, hidden_size, num_heads),
+        CountHead(latent_size, **sizes),
         in_keys=[keys.LATENT, keys.IS_INIT],
         out_keys=[keys.AUX_COUNT_LOGITS],
     )
 
 
-def make_position_head(latent_size: int, max_humans: int = 6, hidden_size: int = 128, num_heads: int = 4) -> TensorDictModule:
-    """``LATENT, IS_INIT, HUMAN_COUNT -> AUX_HUMAN_POS``."""
+def make_position_head(latent_size: int, **sizes) -> TensorDictModule:
+    """``LATENT, IS_INIT, HUMAN_COUNT -> AUX_HUMAN_POS``; ``sizes`` as :class:`PositionHead`'s."""
     return TensorDictModule(
-        PositionHead(latent_size, max_humans, hidden_size, num_heads),
+        PositionHead(latent_size, **sizes),
         in_keys=[keys.LATENT, keys.IS_INIT, keys.HUMAN_COUNT],
         out_keys=[keys.AUX_HUMAN_POS],
     )
 
 
-def make_trajectory_head(
-    latent_size: int, max_humans: int = 6, horizon: int = 5, hidden_size: int = 128, num_heads: int = 4, lstm_layers: int = 2
-) -> TensorDictModule:
-    """``LATENT, IS_INIT, HUMAN_COUNT, HUMAN_POS -> AUX_HUMAN_FUTURE``."""
+def make_trajectory_head(latent_size: int, **sizes) -> TensorDictModule:
+    """``LATENT, IS_INIT, HUMAN_COUNT, HUMAN_POS -> AUX_HUMAN_FUTURE``; ``sizes`` as :class:`TrajectoryHead`'s."""
     return TensorDictModule(
-        TrajectoryHead(latent_size, max_humans, horizon, hidden_size, num_heads, lstm_layers),
+        TrajectoryHead(latent_size, **sizes),
         in_keys=[keys.LATENT, keys.IS_INIT, keys.HUMAN_COUNT, keys.HUMAN_POS],
         out_keys=[keys.AUX_HUMAN_FUTURE],
     )

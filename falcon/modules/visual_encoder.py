@@ -18,11 +18,16 @@ get padded 3×3 convs with strides 2, 2, 1 instead (:data:`CNN_LAYERS_SMALL`).
 Both accept any number of leading batch dims (``(B, ...)`` steps and
 ``(B, T, ...)`` sequences).
 
-Speed (neither changes the function computed): the ResNet's convs whose output
-map has at most 4 cells run as one dense GEMM (:mod:`falcon.modules.small_map_conv`;
-the last stage at 64² depth), and :func:`set_encoder_precision` with ``"bf16"``
-runs the encoder's convs and matmuls under bfloat16 autocast (fp32 weights and
-output; on CPUs with AMX this is what makes the ResNet fast, see BENCHMARKS.md).
+Speed paths (none changes the function computed; each has its config key and
+its on/off rows in BENCHMARKS.md "Speed paths"): the ResNet's convs whose
+output map has at most 4 cells run as one dense GEMM
+(:mod:`falcon.modules.small_map_conv`, ``model.small_map_convs``; the last
+stage at 64² depth), its stem max-pool runs in channels-last memory
+(:class:`~falcon.modules.resnet.ChannelsLastMaxPool2d`,
+``model.channels_last_pool``), both switched by :func:`set_encoder_speed_paths`;
+and :func:`set_encoder_precision` with ``"bf16"`` (``model.precision``) runs
+the encoder's convs and matmuls under bfloat16 autocast (fp32 weights and
+output; its rows ``model.precision=bf16`` there).
 """
 
 from __future__ import annotations
@@ -31,12 +36,12 @@ import torch
 from torch import nn
 
 from falcon.errors import FalconInputError
-from falcon.modules.resnet import make_resnet
-from falcon.modules.small_map_conv import use_small_map_convs
+from falcon.modules.resnet import ChannelsLastMaxPool2d, make_resnet
+from falcon.modules.small_map_conv import SmallMapConv2d, use_small_map_convs
 from falcon.modules.variants import PolicyVariant
 
-__all__ = ["ResNetDepthEncoder", "SimpleCNNDepthEncoder", "make_depth_encoder", "set_encoder_precision", "PRECISIONS",
-           "CNN_LAYERS", "CNN_LAYERS_SMALL"]
+__all__ = ["ResNetDepthEncoder", "SimpleCNNDepthEncoder", "make_depth_encoder", "set_encoder_precision",
+           "set_encoder_speed_paths", "PRECISIONS", "CNN_LAYERS", "CNN_LAYERS_SMALL"]
 
 #: compute precisions of the depth encoder: autocast dtype per name (None: plain fp32)
 PRECISIONS = {"fp32": None, "bf16": torch.bfloat16}
@@ -49,7 +54,7 @@ CNN_MIN_SIDE = 36  # pixels; the smallest side CNN_LAYERS accept
 
 
 class _DepthEncoderBase(nn.Module):
-    """Shared input handling: fold leading dims, optional pooling and channels-last."""
+    """Shared input handling: fold leading dims, optional pooling, compute precision."""
 
     def __init__(self, in_channels: int, height: int, width: int, avg_pool: bool):
         super().__init__()
@@ -62,16 +67,12 @@ class _DepthEncoderBase(nn.Module):
         self.input_hw = (height // 2, width // 2) if avg_pool else (height, width)
         if min(self.input_hw) < 1:
             raise FalconInputError(f"depth {height}x{width} is too small to pool 2x", field="avg_pool")
-        #: convert images to channels-last before the convs (faster on some CPUs/GPUs)
-        self.channels_last = False
         #: a key of PRECISIONS: the dtype the convs and matmuls run in (set_encoder_precision)
         self.precision = "fp32"
 
     def _images(self, depth: torch.Tensor) -> tuple[torch.Tensor, torch.Size]:
         lead = depth.shape[:-3]
         x = depth.reshape(-1, *depth.shape[-3:])
-        if self.channels_last:
-            x = x.contiguous(memory_format=torch.channels_last)
         return self.pool(x), lead
 
     def _features(self, x: torch.Tensor) -> torch.Tensor:
@@ -96,7 +97,6 @@ class ResNetDepthEncoder(_DepthEncoderBase):
         groups: int = 16,
         avg_pool: bool = False,
         compressed_features: int = 2048,
-        small_map_convs: bool = True,
     ):
         super().__init__(in_channels, height, width, avg_pool)
         self.backbone = make_resnet(resnet_depth, in_channels, base_planes, groups)
@@ -110,8 +110,8 @@ class ResNetDepthEncoder(_DepthEncoderBase):
         self.feature_shape = (channels, sh, sw)
         self.fc = nn.Sequential(nn.Flatten(), nn.Linear(channels * sh * sw, hidden_size), nn.ReLU(inplace=True))
         self.out_features = hidden_size
-        if small_map_convs:
-            use_small_map_convs(self, torch.zeros(1, in_channels, height, width))
+        # (the dense path is switched at run time: set_encoder_speed_paths)
+        use_small_map_convs(self, torch.zeros(1, in_channels, height, width))
 
     def _net(self, x: torch.Tensor) -> torch.Tensor:
         return self.fc(self.compression(self.backbone(x)))
@@ -172,3 +172,19 @@ def set_encoder_precision(module: nn.Module, precision: str) -> int:
     for m in encoders:
         m.precision = precision
     return len(encoders)
+
+
+def set_encoder_speed_paths(module: nn.Module, *, small_map_convs: bool = True, channels_last_pool: bool = True) -> int:
+    """Switches the encoders' speed paths inside ``module`` (``model.small_map_convs``, ``model.channels_last_pool``).
+
+    Off, each path's module computes like its plain PyTorch layer
+    (``nn.Conv2d``, ``nn.MaxPool2d``); on (the default) it takes its faster
+    route to the same values. Returns how many modules were set.
+    """
+    convs = [m for m in module.modules() if isinstance(m, SmallMapConv2d)]
+    pools = [m for m in module.modules() if isinstance(m, ChannelsLastMaxPool2d)]
+    for m in convs:
+        m.dense = bool(small_map_convs)
+    for m in pools:
+        m.channels_last = bool(channels_last_pool)
+    return len(convs) + len(pools)

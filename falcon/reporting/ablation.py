@@ -4,8 +4,9 @@ A sweep folder (``falcon-train -m experiment=ablation/... seed=...``) holds
 one run dir per (experiment, seed), each with ``summary.json`` and
 ``metrics.jsonl``. Each run contributes its validation metrics (the trained
 policy's row of ``summary.json``) or, for a run without validation, the
-mean of its training episodes over the last 10% of logged updates. Rows
-follow Table II's order; the std is the sample std over seeds (0 for one seed).
+mean of its training episodes over the last 10% of logged updates. Each
+row's label and place come from its experiment YAML (``label``, ``table_row``;
+:mod:`falcon.reporting.labels`), so rows follow Table II's order; the std is the sample std over seeds (0 for one seed).
 
 The curve (paper Fig. 5) is the training SPL per update, smoothed with a
 moving mean, averaged over seeds on a common frame grid, ± one std shaded.
@@ -14,7 +15,6 @@ moving mean, averaged over seeds on a common frame grid, ± one std shaded.
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 import os
 from dataclasses import dataclass, field
@@ -24,21 +24,11 @@ import numpy as np
 
 from falcon.atomic import atomic_path
 from falcon.errors import FalconInputError
+from falcon.reporting.labels import RowLabel, row_label, row_order, saved_config
+from falcon.runfiles import METRICS_FILE, SUMMARY_FILE, TABLE_COLUMNS, number, read_json, read_metrics
 
 log = logging.getLogger(__name__)
 
-#: experiment name -> Table II row label, in the table's order
-ROWS: dict[str, str] = {
-    "ablation_pointnav": "PointNav",
-    "ablation_count": "+Count",
-    "ablation_pos": "+Pos",
-    "ablation_traj": "+Traj",
-    "ablation_scp": "+SCP",
-    "ablation_spm": "Count+Pos+Traj",
-    "ablation_falcon": "Falcon (all)",
-    "ablation_proximity": "Proximity-Aware",
-}
-COLUMNS = (("success", "Suc"), ("spl", "SPL"), ("stl", "STL"), ("psc", "PSC"), ("h_coll", "H-Coll"))
 TABLE_FILE = "ablation_table.md"
 CURVE_FILE = "ablation_spl_curve.png"
 
@@ -53,12 +43,13 @@ class Run:
     metrics: dict[str, float]  # the table's metrics (fractions)
     source: str  # "validation" | "training"
     rows: list[dict] = field(default_factory=list)  # metrics.jsonl
+    row: RowLabel | None = None  # its table row (label, place); None: the name, after the numbered rows
 
 
 def _train_tail(rows: list[dict]) -> dict[str, float]:
     tail = rows[-max(1, len(rows) // 10):]
     out = {}
-    for key, _ in COLUMNS:
+    for key, _ in TABLE_COLUMNS:
         values = [r[f"episode/{key}"] for r in tail if r.get(f"episode/{key}") is not None]
         if values:
             out[key] = float(np.mean(values))
@@ -67,33 +58,28 @@ def _train_tail(rows: list[dict]) -> dict[str, float]:
 
 def load_run(path: Path, source: str = "auto") -> Run | None:
     """The run in ``path`` (None when it has no ``summary.json`` or ``metrics.jsonl``)."""
-    from falcon.trainer.loggers import METRICS_FILE, SUMMARY_FILE, read_metrics
-
     summary_path, metrics_path = path / SUMMARY_FILE, path / METRICS_FILE
     if not summary_path.is_file() and not metrics_path.is_file():
         return None
     rows = read_metrics(metrics_path) if metrics_path.is_file() else []
-    summary = json.loads(summary_path.read_text()) if summary_path.is_file() else {}
+    summary = read_json(summary_path) if summary_path.is_file() else {}
     name, seed = summary.get("name"), summary.get("seed")
-    if name is None:  # an unfinished run: its Hydra config names it
-        hydra_cfg = path / ".hydra" / "config.yaml"
-        if hydra_cfg.is_file():
-            from omegaconf import OmegaConf
-
-            conf = OmegaConf.load(hydra_cfg)
-            name, seed = conf.get("name"), conf.get("seed", 0)
+    saved = saved_config(path)
+    if name is None and saved is not None:  # an unfinished run: its Hydra config names it
+        name, seed = saved.get("name"), saved.get("seed", 0)
     if name is None:
         log.warning("skipping %s: neither summary.json nor .hydra/config.yaml names the experiment", path)
         return None
     validation = (summary.get("validation") or {}).get("policy")
     if source in ("auto", "validation") and validation:
-        metrics, used = {k: validation[k] for k, _ in COLUMNS if k in validation}, "validation"
+        metrics, used = {k: number(validation[k]) for k, _ in TABLE_COLUMNS if k in validation}, "validation"
     elif source == "validation":
         log.warning("skipping %s: no validation metrics in summary.json", path)
         return None
     else:
         metrics, used = _train_tail(rows), "training"
-    return Run(path=path, name=str(name), seed=int(seed or 0), metrics=metrics, source=used, rows=rows)
+    return Run(path=path, name=str(name), seed=int(seed or 0), metrics=metrics, source=used, rows=rows,
+               row=row_label(str(name), summary, saved))
 
 
 def find_runs(sweep_dir: str | os.PathLike, source: str = "auto") -> list[Run]:
@@ -101,16 +87,18 @@ def find_runs(sweep_dir: str | os.PathLike, source: str = "auto") -> list[Run]:
     root = Path(sweep_dir)
     if not root.is_dir():
         raise FalconInputError("not a folder; expected the sweep folder written by falcon-train -m", path=root)
-    folders = sorted({p.parent for pattern in ("summary.json", "metrics.jsonl") for p in root.rglob(pattern)})
+    folders = sorted({p.parent for pattern in (SUMMARY_FILE, METRICS_FILE) for p in root.rglob(pattern)})
     runs = [run for folder in folders if (run := load_run(folder, source)) is not None]
     if not runs:
         raise FalconInputError("holds no training runs (no summary.json / metrics.jsonl below it)", path=root)
     return runs
 
 
-def _order(names: set[str]) -> list[str]:
-    known = [n for n in ROWS if n in names]
-    return known + sorted(names - set(ROWS))
+def _rows(by_name: dict[str, list[Run]]) -> dict[str, RowLabel]:
+    """Each experiment's row, in table order (a run's own row, else its name's)."""
+    rows = {name: next((r.row for r in group if r.row is not None), None) or row_label(name)
+            for name, group in by_name.items()}
+    return {name: rows[name] for name in row_order(rows)}
 
 
 def ablation_table(runs: list[Run]) -> str:
@@ -118,12 +106,12 @@ def ablation_table(runs: list[Run]) -> str:
     by_name: dict[str, list[Run]] = {}
     for run in runs:
         by_name.setdefault(run.name, []).append(run)
-    header = "| method | seeds | " + " | ".join(label for _, label in COLUMNS) + " |"
-    lines = [header, "|---|---|" + "---|" * len(COLUMNS)]
-    for name in _order(set(by_name)):
+    header = "| method | seeds | " + " | ".join(label for _, label in TABLE_COLUMNS) + " |"
+    lines = [header, "|---|---|" + "---|" * len(TABLE_COLUMNS)]
+    for name, row in _rows(by_name).items():
         group = sorted(by_name[name], key=lambda r: r.seed)
         cells = []
-        for key, _ in COLUMNS:
+        for key, _ in TABLE_COLUMNS:
             values = np.array([100.0 * r.metrics[key] for r in group if key in r.metrics])
             if len(values) == 0:
                 cells.append("-")
@@ -131,7 +119,7 @@ def ablation_table(runs: list[Run]) -> str:
             std = float(values.std(ddof=1)) if len(values) > 1 else 0.0
             cells.append(f"{values.mean():.2f} ± {std:.2f}")
         sources = sorted({r.source for r in group})
-        label = ROWS.get(name, name) + ("" if sources == ["validation"] else f" ({'/'.join(sources)})")
+        label = row.label + ("" if sources == ["validation"] else f" ({'/'.join(sources)})")
         lines.append(f"| {label} | {len(group)} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
@@ -159,7 +147,7 @@ def plot_spl_curves(runs: list[Run], path: str | os.PathLike, window: int = 10) 
     by_name: dict[str, list[Run]] = {}
     for run in runs:
         by_name.setdefault(run.name, []).append(run)
-    for name in _order(set(by_name)):
+    for name, row in _rows(by_name).items():
         curves = [c for c in (smoothed_curve(r.rows, window=window) for r in by_name[name]) if len(c[0])]
         if not curves:
             continue
@@ -172,7 +160,7 @@ def plot_spl_curves(runs: list[Run], path: str | os.PathLike, window: int = 10) 
             grid = np.linspace(start, end, 200)
             ys = np.stack([np.interp(grid, x, y) for x, y in curves])
         mean, std = 100 * ys.mean(0), 100 * ys.std(0)
-        ax.plot(grid, mean, label=f"{ROWS.get(name, name)} (n={len(curves)})")
+        ax.plot(grid, mean, label=f"{row.label} (n={len(curves)})")
         ax.fill_between(grid, mean - std, mean + std, alpha=0.2)
     ax.set_xlabel("training frames")
     ax.set_ylabel(f"SPL (%), moving mean over {window} updates")

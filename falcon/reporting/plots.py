@@ -26,11 +26,11 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from falcon.atomic import write_bytes as atomic_write_bytes  # noqa: E402
 from falcon.errors import FalconInputError  # noqa: E402
 from falcon.evaluation.encounters import KINDS, find_encounters  # noqa: E402
-from falcon.evaluation.files import (EPISODES_FILE, TRAJECTORIES_FILE, atomic_write_bytes, read_episodes,  # noqa: E402
-                                     read_trajectories)
-from falcon.evaluation.summary import TABLE_METRICS  # noqa: E402
+from falcon.runfiles import (EPISODES_FILE, TABLE_COLUMNS, TRAJECTORIES_FILE, read_episodes,  # noqa: E402
+                             read_trajectories)
 from falcon.reporting.table import RunScore, aggregate, block_title, load_run_scores  # noqa: E402
 
 log = logging.getLogger(__name__)
@@ -57,14 +57,14 @@ def plot_metric_bars(table: dict, path: str | Path) -> Path:
     for ax, ((dataset, split), rows) in zip(axes[0], blocks):
         methods = list(rows)
         width = 0.8 / max(len(methods), 1)
-        x = np.arange(len(TABLE_METRICS))
+        x = np.arange(len(TABLE_COLUMNS))
         for k, method in enumerate(methods):
-            means = [rows[method][m].mean for m, _ in TABLE_METRICS]
-            stds = [rows[method][m].std for m, _ in TABLE_METRICS]
+            means = [rows[method][m].mean for m, _ in TABLE_COLUMNS]
+            stds = [rows[method][m].std for m, _ in TABLE_COLUMNS]
             seeds = next(iter(rows[method].values())).seeds
             ax.bar(x + (k - (len(methods) - 1) / 2) * width, means, width, yerr=stds, capsize=3,
                    label=f"{method} ({seeds} seed{'s' if seeds != 1 else ''})")
-        ax.set_xticks(x, [title for _, title in TABLE_METRICS])
+        ax.set_xticks(x, [title for _, title in TABLE_COLUMNS])
         ax.set_ylim(0, 105)
         ax.set_ylabel("%")
         ax.set_title(block_title(dataset, split))

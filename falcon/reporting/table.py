@@ -24,9 +24,9 @@ from pathlib import Path
 
 import numpy as np
 
+from falcon.atomic import write_text as atomic_write_text
 from falcon.errors import FalconInputError
-from falcon.evaluation.files import SUMMARY_FILE, atomic_write_text, read_summary
-from falcon.evaluation.summary import TABLE_METRICS
+from falcon.runfiles import SUMMARY_FILE, TABLE_COLUMNS, number, read_eval_summary
 
 log = logging.getLogger(__name__)
 
@@ -84,14 +84,14 @@ def load_run_scores(paths) -> list[RunScore]:
 
 
 def _score(path: Path) -> RunScore:
-    s = read_summary(path)
+    s = read_eval_summary(path)
     meta, metrics = s["meta"], s["metrics"]
-    missing = [k for k, _ in TABLE_METRICS if k not in metrics]
+    missing = [k for k, _ in TABLE_COLUMNS if k not in metrics]
     if missing:
         raise FalconInputError(f"lacks metrics {missing}", path=path, field="metrics")
     dataset = Path(str(meta["dataset"])).name.removesuffix(".json.gz")
     return RunScore(str(meta["method"]), dataset, str(meta["split"]), int(meta["seed"]),
-                    int(metrics["success"]["n"]), {k: float(metrics[k]["mean"]) for k, _ in TABLE_METRICS}, str(path))
+                    int(metrics["success"]["n"]), {k: number(metrics[k]["mean"]) for k, _ in TABLE_COLUMNS}, str(path))
 
 
 def aggregate(runs: list[RunScore]) -> dict[tuple[str, str], dict[str, dict[str, Cell]]]:
@@ -117,7 +117,7 @@ def aggregate(runs: list[RunScore]) -> dict[tuple[str, str], dict[str, dict[str,
             if not group:
                 continue
             cells = {}
-            for metric, _ in TABLE_METRICS:
+            for metric, _ in TABLE_COLUMNS:
                 v = 100.0 * np.array([r.metrics[metric] for r in group])
                 cells[metric] = Cell(float(v.mean()), float(v.std(ddof=1)) if len(v) > 1 else 0.0, len(group),
                                      sum(r.episodes for r in group))
@@ -139,14 +139,14 @@ def block_title(dataset: str, split: str) -> str:
 def to_markdown(table: dict) -> str:
     """One Markdown table per block, under a ``###`` heading."""
     lines = []
-    head = ["Method"] + [title for _, title in TABLE_METRICS] + ["seeds", "episodes"]
+    head = ["Method"] + [title for _, title in TABLE_COLUMNS] + ["seeds", "episodes"]
     for (dataset, split), rows in table.items():
         if lines:
             lines.append("")
         lines += [f"### {block_title(dataset, split)}", "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
         for method, cells in rows.items():
             first = next(iter(cells.values()))
-            vals = [f"{cells[m].mean:.2f} ± {cells[m].std:.2f}" for m, _ in TABLE_METRICS]
+            vals = [f"{cells[m].mean:.2f} ± {cells[m].std:.2f}" for m, _ in TABLE_COLUMNS]
             lines.append("| " + " | ".join([method] + vals + [str(first.seeds), str(first.episodes)]) + " |")
     return "\n".join(lines)
 
@@ -156,12 +156,12 @@ def to_csv(table: dict) -> str:
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(["dataset", "split", "method", "seeds", "episodes"]
-               + [f"{m}_{part}" for m, _ in TABLE_METRICS for part in ("mean", "std")])
+               + [f"{m}_{part}" for m, _ in TABLE_COLUMNS for part in ("mean", "std")])
     for (dataset, split), rows in table.items():
         for method, cells in rows.items():
             first = next(iter(cells.values()))
             w.writerow([dataset, split, method, first.seeds, first.episodes]
-                       + [f"{v:.4f}" for m, _ in TABLE_METRICS for v in (cells[m].mean, cells[m].std)])
+                       + [f"{v:.4f}" for m, _ in TABLE_COLUMNS for v in (cells[m].mean, cells[m].std)])
     return buf.getvalue()
 
 

@@ -1,4 +1,4 @@
-"""Typed configuration of the batched simulator (values live in conf/env/*.yaml).
+"""Typed configuration of the batched simulator: every default is written here (conf/env/ holds changes).
 
 Every field has its unit in the comment. ``validate()`` raises
 :class:`~falcon.errors.FalconInputError` naming the key and the accepted values,

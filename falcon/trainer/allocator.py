@@ -4,12 +4,13 @@ A PPO update allocates and frees the same large activations again and again
 (falcon_mini at 64² depth: 64 MB stem maps, a minibatch of 1,024 frames).
 glibc serves every block over its mmap threshold with a fresh ``mmap`` and
 returns it with ``munmap`` on free, so each allocation page-faults its memory
-back in, zeroed by the kernel: about 1 M minor page faults per update here,
-and 16 % of the update's time (4.6 → 3.9 s, same process, same batch). With
-mmap off for new blocks and the heap's top trimmed only past 2 GiB, freed blocks
-go back to malloc's free lists and the next update reuses them: the process
-keeps its footprint instead of handing it back between minibatches. Nothing
-computed changes.
+back in, zeroed by the kernel. With mmap off for new blocks and the heap's top
+trimmed only past 2 GiB, freed blocks go back to malloc's free lists and the
+next update reuses them: the process keeps its footprint instead of handing it
+back between minibatches. Nothing computed changes. On against off:
+BENCHMARKS.md "Speed paths", the row ``trainer.reuse_freed_memory`` (CPU time
+and page faults of a training-sized pass), and "Memory over a training run"
+(whole runs, each combination with the memory cap of ``memory_cap.py``).
 
 Off by default (the allocator's behaviour is the user's choice; the heap's
 fragmentation over a long run is bounded either way by ``memory_cap.py``).

@@ -36,14 +36,6 @@ def default_env_factory(env_cfg: EnvConfig, reward_cfg: RewardConfig, seed: int)
     return make_env(env_cfg, reward_cfg, seed)
 
 
-def _aux_loss_classes() -> dict:
-    from falcon.losses.aux_proximity import CompassLoss, RiskLoss
-    from falcon.losses.aux_spm import CountLoss, PositionLoss, TrajectoryLoss
-
-    return {"count": CountLoss, "position": PositionLoss, "trajectory": TrajectoryLoss, "risk": RiskLoss,
-            "compass": CompassLoss}
-
-
 @dataclass
 class TrainingParts:
     """Everything the PPO loop drives."""
@@ -92,26 +84,22 @@ def _human_sizes(env: EnvBase) -> tuple[int, int]:
 
 
 def build_aux(cfg: TrainConfig, env: EnvBase, latent_size: int) -> tuple[nn.ModuleDict, dict]:
-    """The configured aux heads (sized from the env's specs) and ``{name: (head, loss)}`` for the loss."""
-    from falcon.modules.aux_heads import build_aux_heads
+    """The configured aux heads (sized from the env's specs) and ``{name: (head, loss)}``, from the registry."""
+    from falcon.auxiliary.registry import HeadSizes, build_aux_heads, build_aux_loss, check_env_keys
 
     names = list(cfg.aux.heads)
     if not names:
         return nn.ModuleDict(), {}
     max_humans, horizon = _human_sizes(env)
-    heads = build_aux_heads(names, latent_size, max_humans=max_humans, horizon=horizon, num_sectors=cfg.aux.num_sectors,
-                            hidden_size=cfg.aux.hidden_size, num_heads=cfg.aux.num_heads)
-    classes = _aux_loss_classes()
+    a = cfg.aux
+    heads = build_aux_heads(names, latent_size, max_humans=max_humans, horizon=horizon, num_sectors=a.num_sectors,
+                            hidden_size=a.hidden_size, num_heads=a.num_heads)
+    sizes = HeadSizes(latent_size, max_humans, horizon, a.hidden_size, a.num_heads, a.num_sectors)
+    observed = env.observation_spec.keys(include_nested=True, leaves_only=True)
     aux = {}
     for name in names:
-        kwargs = dict(cfg.aux.loss_kwargs.get(name, {}))
-        if name == "compass":
-            kwargs.setdefault("num_sectors", cfg.aux.num_sectors)
-        try:
-            loss = classes[name](**kwargs)
-        except TypeError as err:
-            raise FalconInputError(f"bad options {sorted(kwargs)} ({err})", path="training config",
-                                   field=f"aux.loss_kwargs.{name}") from None
+        loss = build_aux_loss(name, sizes, a.loss_kwargs.get(name, {}))
+        check_env_keys(name, heads[name], loss, observed)
         aux[name] = (heads[name], loss)
     return heads, aux
 
@@ -120,16 +108,20 @@ def build_training(cfg: TrainConfig, env_factory: EnvFactory | None = None) -> T
     """Builds env, networks, aux heads, loss and optimizer (the config is assumed validated)."""
     from falcon.losses.socialnav_ppo import SocialNavLoss
     from falcon.modules.actor_critic import build_policy
-    from falcon.modules.visual_encoder import set_encoder_precision
+    from falcon.modules.sequence_head import set_length_grouping
+    from falcon.modules.visual_encoder import set_encoder_precision, set_encoder_speed_paths
 
     device = torch.device(cfg.trainer.device)
     env = build_env(cfg.env, cfg.reward, cfg.seed, env_factory)
     net = build_policy(env.observation_spec, env.action_spec, cfg.model.variant, **dict(cfg.model.overrides)).to(device)
     set_encoder_precision(net.network, cfg.model.precision)
+    set_encoder_speed_paths(net.network, small_map_convs=cfg.model.small_map_convs,
+                            channels_last_pool=cfg.model.channels_last_pool)
     env = with_policy_transforms(env, net)
     log.info("policy %s: %.2f M parameters", net.variant.name, sum(p.numel() for p in net.parameters()) / 1e6)
     aux_heads, aux = build_aux(cfg, env, net.variant.hidden_size)
     aux_heads.to(device)
+    set_length_grouping(aux_heads, cfg.aux.group_by_length)
     t = cfg.trainer
     loss = SocialNavLoss(net.trunk, net.actor_head_probabilistic, net.critic_head, aux=aux, beta_main=t.beta_main,
                          beta_aux=cfg.aux.beta_aux, clip_epsilon=t.clip_epsilon, critic_coeff=t.critic_coeff,
@@ -138,9 +130,9 @@ def build_training(cfg: TrainConfig, env_factory: EnvFactory | None = None) -> T
     parts = TrainingParts(env=env, net=net, collect_policy=collect_policy, aux_heads=aux_heads, loss=loss,
                           optimizer=None)  # type: ignore[arg-type]
     params = parts.parameters()
-    # the fused kernel (one pass over all parameters; CPU and CUDA) steps 3.5x faster than the per-tensor loop
-    # on this project's 6 M parameters (falcon_mini + SPM heads): the same update rule, the same state dict
-    fused = all(p.device.type in ("cpu", "cuda") and p.dtype == torch.float32 for p in params)
+    # the fused kernel: one pass over all parameters (CPU and CUDA), the same update rule and state dict;
+    # on/off in BENCHMARKS.md "Speed paths" (trainer.fused_adam)
+    fused = t.fused_adam and all(p.device.type in ("cpu", "cuda") and p.dtype == torch.float32 for p in params)
     parts.optimizer = torch.optim.Adam(params, lr=t.lr, eps=t.adam_eps, fused=fused)
     return parts
 

@@ -1,13 +1,14 @@
-"""Policy-only and full training checkpoints, written atomically; resume and init-from.
+"""Full training checkpoints (resume) and init-from, written atomically; the run's ``checkpoints/`` folder.
 
 Two kinds of file live in ``RUN_DIR/checkpoints/``:
 
-- ``policy_UUUUUU.pt`` (and ``policy_final.pt``): the policy network only
-  (trunk, actor head, critic head) plus its variant, loadable for evaluation
-  with ``torch.load(..., weights_only=True)`` and without any auxiliary head;
+- ``policy_UUUUUU.pt`` (and ``policy_final.pt``): the policy network only, in
+  the format of :mod:`falcon.checkpoints` (which evaluation reads too);
 - ``full_UUUUUU.pt``: everything a run needs to continue exactly: the policy,
-  the auxiliary heads, the optimizer, the RNG states of python / numpy / torch
-  and the counters (updates, frames, episodes, the env seed of the segment).
+  the auxiliary heads, the optimizer, the RNG states of python / numpy / torch,
+  the counters (updates, frames, episodes, the env seed of the segment) and the
+  run's resolved config (a resumed run is checked against it, see
+  :mod:`falcon.trainer.resume`).
 
 ``UUUUUU`` is the number of PPO updates done. Every file is written to a
 temporary name in the same folder and moved into place with ``os.replace``, so
@@ -16,7 +17,6 @@ a process killed mid-write never leaves a truncated checkpoint behind.
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 import os
 import random
@@ -27,90 +27,37 @@ import numpy as np
 import torch
 from torch import nn
 
+from falcon.atomic import torch_save as atomic_torch_save
+from falcon.checkpoints import (FULL_FORMAT, load_policy_checkpoint, load_state_dict_exactly, policy_payload,
+                                read_checkpoint)
+from falcon.checkpoints import save_policy_checkpoint  # noqa: F401 (still importable from here, as before the move)
 from falcon.errors import FalconInputError
 
 log = logging.getLogger(__name__)
 
-POLICY_FORMAT = "falcon-policy/1"
-from falcon.atomic import torch_save as atomic_torch_save  # noqa: E402
-
-FULL_FORMAT = "falcon-full/1"
 _FULL_RE = re.compile(r"^full_(\d{6,})\.pt$")
-
-
-
-def _load(path: str | os.PathLike, expected_format: str, what: str) -> dict:
-    path = Path(path)
-    if not path.is_file():
-        raise FalconInputError(f"no such {what} checkpoint file", path=path)
-    try:
-        payload = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as err:  # a foreign or corrupt file: say which and why, in one line
-        raise FalconInputError(f"cannot read as a {what} checkpoint ({type(err).__name__}: {err})", path=path) from None
-    fmt = payload.get("format") if isinstance(payload, dict) else None
-    accepted = (expected_format, FULL_FORMAT) if expected_format == POLICY_FORMAT else (expected_format,)
-    if fmt not in accepted:
-        raise FalconInputError(f"format {fmt!r}; accepted: {list(accepted)}", path=path, field="format")
-    return payload
-
-
-# --- policy checkpoints -----------------------------------------------------------------
-def policy_payload(net, meta: dict | None = None) -> dict:
-    """The policy-only checkpoint content of a :class:`~falcon.modules.actor_critic.PolicyModules`."""
-    return {
-        "format": POLICY_FORMAT,
-        "variant": dataclasses.asdict(net.variant),
-        "network": {k: v.detach().cpu() for k, v in net.state_dict().items()},
-        "meta": dict(meta or {}),
-    }
-
-
-def save_policy_checkpoint(path: str | os.PathLike, net, meta: dict | None = None) -> Path:
-    """Writes the policy (trunk + actor + critic, no aux heads) atomically to ``path``."""
-    return atomic_torch_save(policy_payload(net, meta), path)
-
-
-def load_policy_checkpoint(path: str | os.PathLike) -> dict:
-    """Reads a policy checkpoint (or the policy part of a full one) with ``weights_only=True``.
-
-    Returns a dict with ``variant`` (PolicyVariant fields), ``network`` (state
-    dict of trunk / actor_head / critic_head) and ``meta``.
-    """
-    payload = _load(path, POLICY_FORMAT, "policy")
-    if payload["format"] == FULL_FORMAT:
-        payload = payload["policy"]
-    return payload
-
-
-def build_policy_from_checkpoint(path: str | os.PathLike, observation_spec, action_spec):
-    """A :class:`~falcon.modules.actor_critic.PolicyModules` sized by the env's specs, weights from ``path``.
-
-    The variant stored in the checkpoint is used, so evaluation needs only the
-    file and the env. Raises :class:`FalconInputError` if the weights do not fit.
-    """
-    from falcon.modules.actor_critic import build_policy
-    from falcon.modules.variants import PolicyVariant
-
-    payload = load_policy_checkpoint(path)
-    net = build_policy(observation_spec, action_spec, PolicyVariant(**payload["variant"]))
-    try:
-        net.load_state_dict(payload["network"], strict=True)
-    except RuntimeError as err:
-        first = str(err).strip().splitlines()[0]
-        raise FalconInputError(f"weights do not fit the env's specs: {first}", path=path, field="network") from None
-    return net
+_FULL_ENTRIES = ("policy", "aux_heads", "optimizer", "rng", "counters")
+MIN_KEEP_FULL = 2  # full checkpoints kept at least: a corrupt newest one falls back to the one before
 
 
 def init_policy_from(net, path: str | os.PathLike, reset_critic: bool = True) -> dict:
-    """Loads pretrained weights into ``net`` non-strictly (PointNav pretraining -> SocialNav).
+    """Loads pretrained weights into ``net`` (PointNav pretraining -> SocialNav).
 
-    Tensors whose name or shape does not match are skipped; with
+    Every tensor the two share by name must have the same shape, else one
+    :class:`FalconInputError` names the first that differs and both shapes (a
+    checkpoint of another model or ``env.resolution``). Names only one side
+    has are skipped (the checkpoint's) or kept fresh (the network's); with
     ``reset_critic`` the critic head keeps its fresh initialisation (the
     release resets the critic when fine-tuning, SPEC §7). Returns the lists
     ``loaded``, ``skipped`` (name: reason) and ``missing``.
     """
     source = load_policy_checkpoint(path)["network"]
     target = net.state_dict()
+    for name, tensor in source.items():
+        if name in target and tuple(target[name].shape) != tuple(tensor.shape):
+            raise FalconInputError(f"tensor {name!r} is {tuple(tensor.shape)} in the checkpoint but "
+                                   f"{tuple(target[name].shape)} in this network (init_from needs a policy of the "
+                                   "same model and env.resolution)", path=path, field="init_from")
     loaded, skipped = [], {}
     state = {}
     for name, tensor in source.items():
@@ -118,8 +65,6 @@ def init_policy_from(net, path: str | os.PathLike, reset_critic: bool = True) ->
             skipped[name] = "critic reset"
         elif name not in target:
             skipped[name] = "not in this network"
-        elif tuple(target[name].shape) != tuple(tensor.shape):
-            skipped[name] = f"shape {tuple(tensor.shape)} != {tuple(target[name].shape)}"
         else:
             state[name] = tensor
             loaded.append(name)
@@ -175,16 +120,35 @@ def save_full_checkpoint(path: str | os.PathLike, *, net, aux_heads: nn.Module |
 
 
 def load_full_checkpoint(path: str | os.PathLike) -> dict:
-    """Reads a full checkpoint with ``weights_only=True``."""
-    return _load(path, FULL_FORMAT, "full")
+    """Reads a full checkpoint with ``weights_only=True``; an unreadable or incomplete one raises :class:`FalconInputError`."""
+    payload = read_checkpoint(path, (FULL_FORMAT,), "full")
+    missing = [name for name in _FULL_ENTRIES if name not in payload]
+    if missing:
+        raise FalconInputError(f"an incomplete full checkpoint: no {missing}", path=path)
+    return payload
 
 
-def restore_full_checkpoint(payload: dict, *, net, aux_heads: nn.Module | None, optimizer: torch.optim.Optimizer) -> dict:
-    """Loads weights, optimizer and RNG states from a full checkpoint; returns its counters."""
-    net.load_state_dict(payload["policy"]["network"], strict=True)
+def restore_full_checkpoint(payload: dict, *, net, aux_heads: nn.Module | None, optimizer: torch.optim.Optimizer,
+                            path: str | os.PathLike | None = None) -> dict:
+    """Loads weights, optimizer and RNG states from a full checkpoint (read from ``path``); returns its counters.
+
+    The optimizer keeps the hyper-parameters it was built with (the config's,
+    equal to the saved ones unless ``resume_allow_changes`` let them differ)
+    and takes its state (moments, step counts) from the checkpoint. Weights
+    that do not fit raise one :class:`FalconInputError` naming the first
+    tensor and both shapes.
+    """
+    load_state_dict_exactly(net, payload["policy"]["network"], path=path, field="policy")
     if aux_heads is not None:
-        aux_heads.load_state_dict(payload["aux_heads"], strict=True)
-    optimizer.load_state_dict(payload["optimizer"])
+        load_state_dict_exactly(aux_heads, payload["aux_heads"], path=path, field="aux_heads",
+                                hint="a run with other aux heads or aux sizes?")
+    built = [{k: v for k, v in group.items() if k != "params"} for group in optimizer.param_groups]
+    try:
+        optimizer.load_state_dict(payload["optimizer"])
+    except ValueError as err:  # torch names the mismatch in a sentence of its own
+        raise FalconInputError(f"the optimizer state does not fit: {err}", path=path, field="optimizer") from None
+    for group, settings in zip(optimizer.param_groups, built, strict=True):
+        group.update(settings)  # lr, eps, ... as built from the config (an allowed change takes effect); moments as saved
     restore_rng_state(payload["rng"])
     return dict(payload["counters"])
 
@@ -194,12 +158,14 @@ class CheckpointDir:
 
     Args:
         root: the folder (created on first save).
-        keep_full: how many full checkpoints to keep (older ones are deleted; policy files are all kept).
+        keep_full: how many full checkpoints to keep, at least :data:`MIN_KEEP_FULL` (older ones are deleted;
+            policy files are all kept).
     """
 
-    def __init__(self, root: str | os.PathLike, keep_full: int = 2):
-        if keep_full < 1:
-            raise FalconInputError(f"must be >= 1, got {keep_full}", field="trainer.keep_full_checkpoints")
+    def __init__(self, root: str | os.PathLike, keep_full: int = MIN_KEEP_FULL):
+        if keep_full < MIN_KEEP_FULL:
+            raise FalconInputError(f"must be >= {MIN_KEEP_FULL} (a corrupt newest checkpoint falls back to the one "
+                                   f"before), got {keep_full}", field="trainer.keep_full_checkpoints")
         self.root = Path(root)
         self.keep_full = keep_full
 

@@ -1,13 +1,20 @@
 """The typed schema of a training run, registered in Hydra's ConfigStore.
 
-Types live here, values in ``conf/`` (one YAML per group option, every key
-commented there). :func:`validate_config` checks every choice and range before
-any work starts and raises one :class:`~falcon.errors.FalconInputError`
-naming the key and the accepted values.
+Every default is written once, in a schema field with its comment (here, or
+in the group's own schema: :class:`~falcon.envs.config.EnvConfig`,
+:class:`~falcon.envs.transforms.reward_config.RewardConfig`,
+:class:`~falcon.auxiliary.config.AuxConfig`); the schemas are also built from
+Python without Hydra. A ``conf/`` YAML holds only what it changes: a group
+option what differs from the schema, an experiment what differs from the
+groups it picks (tests/test_config_defaults.py keeps it so).
+:func:`validate_config` checks every choice and range before any work starts
+and raises one :class:`~falcon.errors.FalconInputError` naming the key and
+the accepted values.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import importlib.util
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -15,6 +22,7 @@ from typing import Any
 
 from omegaconf import MISSING, DictConfig, OmegaConf
 
+from falcon.auxiliary.config import AuxConfig
 from falcon.envs.config import EnvConfig
 from falcon.envs.transforms.stack import RewardConfig
 from falcon.errors import FalconInputError
@@ -31,18 +39,8 @@ class ModelConfig:
     variant: str = "falcon_mini"  # tiny | falcon_mini | falcon (falcon/modules/variants.py)
     overrides: dict = field(default_factory=dict)  # PolicyVariant fields to change, e.g. {hidden_size: 256}
     precision: str = "fp32"  # depth-encoder compute: fp32 | bf16 (autocast, fp32 weights; fast on CPUs with AMX)
-
-
-@dataclass
-class AuxConfig:
-    """Auxiliary heads and losses (SPEC §6 SPM heads, §9 Proximity-Aware heads)."""
-
-    heads: list = field(default_factory=list)  # any of count | position | trajectory | risk | compass
-    beta_aux: float = 0.1  # β_aux in L_total = β_main·L_main + β_aux·L_aux
-    hidden_size: int = 128  # LSTM / MLP width inside each head
-    num_heads: int = 4  # attention heads inside each head (must divide hidden_size)
-    num_sectors: int = 8  # compass sectors of the Proximity-Aware social compass
-    loss_kwargs: dict = field(default_factory=dict)  # per-head loss options {head: {option: value}}
+    small_map_convs: bool = True  # ResNet convs on maps of <= 4 cells as one dense GEMM, same function (falcon/modules/small_map_conv.py)
+    channels_last_pool: bool = True  # the ResNet stem's max-pool in channels-last memory, same function (falcon/modules/resnet.py)
 
 
 @dataclass
@@ -67,6 +65,7 @@ class TrainerConfig:
     num_minibatches: int = 2  # minibatches per epoch, split along the sub-env axis (whole sequences)
     lr: float = 2.5e-4  # Adam learning rate
     adam_eps: float = 1e-5  # Adam epsilon
+    fused_adam: bool = True  # Adam's fused kernel (one pass over all parameters, same rule); false: torch's default
     max_grad_norm: float = 0.2  # gradient-norm clip
     gamma: float = 0.99  # discount per step
     gae_lambda: float = 0.95  # GAE λ
@@ -76,7 +75,7 @@ class TrainerConfig:
     beta_main: float = 1.0  # β_main, weight of the PPO loss in L_total
     normalize_advantage: bool = False  # the release does not normalise advantages
     checkpoint_every: int = 50  # updates between checkpoints; the envs are reset there (exact resume)
-    keep_full_checkpoints: int = 2  # full checkpoints kept (policy checkpoints are all kept)
+    keep_full_checkpoints: int = 2  # full checkpoints kept, >= 2 (a corrupt newest one falls back to the one before; policy checkpoints are all kept)
     device: str = "cpu"  # torch device of the networks and the update
     num_threads: int | None = None  # torch intra-op threads (None: torch's default)
     reuse_freed_memory: bool = False  # glibc malloc keeps freed blocks for reuse: faster updates, keeps its footprint (falcon/trainer/allocator.py)
@@ -86,7 +85,7 @@ class TrainerConfig:
 
 @dataclass
 class CollectorConfig:
-    """Where the rollouts are collected (falcon/trainer/collectors.py); the learner stays in the trainer's process."""
+    """Where the rollouts are collected (falcon/trainer/collection/); the learner stays in the trainer's process."""
 
     backend: str = "local"  # local (one batched env here) | multiprocess (torchrl MultiSyncCollector) | ray (RayCollector)
     num_workers: int = 1  # worker processes / Ray actors; each steps env.num_envs / num_workers sub-envs (local: 1)
@@ -120,18 +119,21 @@ class TrainConfig:
     """One training run: ``falcon-train experiment=NAME [key=value ...]``."""
 
     name: str = MISSING  # experiment name (set by experiment/*.yaml); names the run dir
+    label: str | None = None  # the run's row label in falcon-report tables, e.g. "Falcon (all)" (None: the name)
+    table_row: int | None = None  # the row's place in falcon-report tables, Table II order (None: after the numbered rows)
     seed: int = 0  # seed of python / numpy / torch and of the env
     resume: bool = False  # continue from the newest full checkpoint in this run's dir
+    resume_allow_changes: list = field(default_factory=list)  # with resume: config keys (or sections) that may differ from the saved run's, e.g. [trainer.lr]
     init_from: str | None = None  # policy checkpoint to start from (e.g. the PointNav pretraining's policy_final.pt)
     reset_critic: bool = True  # with init_from: keep a fresh critic head (the release resets it)
-    env: EnvConfig = field(default_factory=EnvConfig)
-    reward: RewardConfig = field(default_factory=RewardConfig)
-    model: ModelConfig = field(default_factory=ModelConfig)
-    aux: AuxConfig = field(default_factory=AuxConfig)
-    trainer: TrainerConfig = field(default_factory=TrainerConfig)
-    collector: CollectorConfig = field(default_factory=CollectorConfig)
-    logger: LoggerConfig = field(default_factory=LoggerConfig)
-    viz: VizConfig = field(default_factory=VizConfig)
+    env: EnvConfig = field(default_factory=EnvConfig)  # the SocialNav env (falcon/envs/config.py)
+    reward: RewardConfig = field(default_factory=RewardConfig)  # SPEC §4 weights (falcon/envs/transforms/reward_config.py)
+    model: ModelConfig = field(default_factory=ModelConfig)  # the policy network
+    aux: AuxConfig = field(default_factory=AuxConfig)  # auxiliary heads and losses (falcon/auxiliary/config.py)
+    trainer: TrainerConfig = field(default_factory=TrainerConfig)  # PPO and the run's schedule
+    collector: CollectorConfig = field(default_factory=CollectorConfig)  # where rollouts are collected
+    logger: LoggerConfig = field(default_factory=LoggerConfig)  # where scalars go
+    viz: VizConfig = field(default_factory=VizConfig)  # debug stream
 
 
 def register_configs() -> None:
@@ -151,6 +153,18 @@ def to_train_config(cfg: DictConfig | TrainConfig | dict) -> TrainConfig:
         return OmegaConf.to_object(merged)
     except Exception as err:  # OmegaConf's validation errors name the key; keep them to one line
         raise FalconInputError(str(err).strip().splitlines()[0], path="training config") from None
+
+
+def is_config_key(cfg: TrainConfig, dotted: str) -> bool:
+    """Whether ``dotted`` names a field or section of ``cfg`` (``trainer.lr``, ``env``; anything below a dict field)."""
+    node: Any = cfg
+    for part in dotted.split("."):
+        if isinstance(node, dict):
+            return True
+        if not dataclasses.is_dataclass(node) or part not in {f.name for f in dataclasses.fields(node)}:
+            return False
+        node = getattr(node, part)
+    return True
 
 
 def _bad(key: str, value: Any, accepted: str) -> FalconInputError:
@@ -197,21 +211,23 @@ def validate_collector(c: CollectorConfig, num_envs: int) -> None:
 def validate_config(cfg: TrainConfig) -> TrainConfig:
     """Checks every choice and range of ``cfg``; raises one :class:`FalconInputError` on the first bad key."""
     from falcon.envs.transforms.stack import build_reward_transforms
-    from falcon.modules.aux_heads import AUX_HEAD_NAMES
+    from falcon.auxiliary.registry import aux_head_names
     from falcon.modules.variants import get_variant
     from falcon.modules.visual_encoder import PRECISIONS
 
     if not isinstance(cfg.name, str) or not cfg.name:
         raise _bad("name", cfg.name, "a non-empty experiment name (choose experiment=...)")
+    if cfg.table_row is not None:
+        _positive_int("table_row", cfg.table_row)
     cfg.env.validate()
     build_reward_transforms(cfg.reward)  # checks every weight
     get_variant(cfg.model.variant, **dict(cfg.model.overrides))
     if cfg.model.precision not in PRECISIONS:
         raise _bad("model.precision", cfg.model.precision, f"one of {list(PRECISIONS)}")
     heads = list(cfg.aux.heads)
-    unknown = [h for h in heads if h not in AUX_HEAD_NAMES]
-    if unknown or len(set(heads)) != len(heads):
-        raise _bad("aux.heads", heads, f"distinct names from {list(AUX_HEAD_NAMES)}")
+    names = aux_head_names()
+    if any(h not in names for h in heads) or len(set(heads)) != len(heads):
+        raise _bad("aux.heads", heads, f"distinct names from {list(names)} (falcon/auxiliary/registry.py)")
     _number("aux.beta_aux", cfg.aux.beta_aux, 0.0, float("inf"))
     unknown = sorted(set(cfg.aux.loss_kwargs) - set(heads))
     if unknown:
@@ -259,6 +275,14 @@ def validate_config(cfg: TrainConfig) -> TrainConfig:
 
     if cfg.viz.name not in VIZ_FACTORIES:
         raise _bad("viz.name", cfg.viz.name, " | ".join(VIZ_FACTORIES))
+    from falcon.trainer.checkpoint import MIN_KEEP_FULL
+
+    if t.keep_full_checkpoints < MIN_KEEP_FULL:
+        raise _bad("trainer.keep_full_checkpoints", t.keep_full_checkpoints,
+                   f"an integer >= {MIN_KEEP_FULL} (a corrupt newest full checkpoint falls back to the one before)")
+    allowed = cfg.resume_allow_changes
+    if not isinstance(allowed, list) or not all(isinstance(k, str) and is_config_key(cfg, k) for k in allowed):
+        raise _bad("resume_allow_changes", allowed, "a list of config keys or sections, e.g. [trainer.lr, env]")
     if cfg.init_from is not None and not Path(cfg.init_from).is_file():
         raise _bad("init_from", cfg.init_from, "the path of an existing policy checkpoint (policy_*.pt), or null")
     return cfg

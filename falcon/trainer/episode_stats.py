@@ -51,9 +51,3 @@ def batch_statistics(batch: TensorDictBase) -> dict[str, float]:
             out[f"episode/{name}"] = float(value[done].double().mean())
     return out
 
-
-def finished_episode_metrics(batch: TensorDictBase) -> dict[str, torch.Tensor]:
-    """``keys.EPISODE_METRICS`` of the episodes that ended in ``batch``, one value per episode."""
-    nxt = batch.get("next")
-    done = nxt.get("done").squeeze(-1)
-    return {name: value[done].reshape(-1) for name, value in _leaves(nxt, keys.EPISODE_METRICS).items()}

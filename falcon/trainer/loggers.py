@@ -1,7 +1,8 @@
 """Run logging: a torchrl logger (CSV / TensorBoard / offline W&B) plus ``metrics.jsonl``.
 
 ``metrics.jsonl`` in the run dir is the canonical record (one JSON object per
-logged update: ``update``, ``frames`` and every scalar), read by
+logged update: ``update``, ``frames`` and every scalar, a non-finite one as
+``null``; the format lives in :mod:`falcon.runfiles`), read by
 ``falcon-report``. On resume, rows after the checkpoint's update are dropped
 (the file is rewritten atomically) so a resumed run's record has no
 duplicates; the CSV backend's per-scalar files get the same treatment.
@@ -9,41 +10,16 @@ duplicates; the CSV backend's per-scalar files get the same treatment.
 
 from __future__ import annotations
 
-import json
 import logging
 import math
 import os
 from pathlib import Path
 
+from falcon.atomic import write_text as atomic_write_text
 from falcon.errors import FalconInputError
-
-from falcon.atomic import write_text as atomic_write_text  # noqa: E402
+from falcon.runfiles import METRICS_FILE, SUMMARY_FILE, metrics_line, truncate_metrics, write_json
 
 log = logging.getLogger(__name__)
-
-METRICS_FILE = "metrics.jsonl"
-SUMMARY_FILE = "summary.json"
-
-
-
-def read_metrics(path: str | os.PathLike) -> list[dict]:
-    """The rows of a ``metrics.jsonl`` file (a torn last line, from a killed process, is ignored)."""
-    rows = []
-    with open(path) as f:
-        for line in f:
-            line = line.strip()
-            if not line:
-                continue
-            try:
-                rows.append(json.loads(line))
-            except json.JSONDecodeError:
-                break
-    return rows
-
-
-def _truncate_metrics(path: Path, last_update: int) -> None:
-    rows = [r for r in read_metrics(path) if r.get("update", 0) <= last_update]
-    atomic_write_text(path, "".join(json.dumps(r) + "\n" for r in rows))
 
 
 def _truncate_csv_scalars(folder: Path, last_step: int) -> None:
@@ -97,7 +73,7 @@ class RunLogger:
         if resume_update is not None:
             update, frames = resume_update
             if self.metrics_path.exists():
-                _truncate_metrics(self.metrics_path, update)
+                truncate_metrics(self.metrics_path, update)
             if backend == "csv" and (self.run_dir / "logs").is_dir():
                 _truncate_csv_scalars(self.run_dir / "logs", frames)
         elif self.metrics_path.exists():
@@ -117,7 +93,7 @@ class RunLogger:
             row[name] = value if math.isfinite(value) else None
             if math.isfinite(value):
                 self.logger.log_scalar(name, value, step=int(frames))
-        self._file.write(json.dumps(row) + "\n")
+        self._file.write(metrics_line(row))
         self._file.flush()
         if self.backend == "csv":
             # torchrl's CSVExperiment keeps every logged value in memory as well as on disk;
@@ -125,8 +101,8 @@ class RunLogger:
             self.logger.experiment.scalars.clear()
 
     def write_summary(self, summary: dict) -> Path:
-        """``summary.json`` (final metrics, validation), atomically."""
-        return atomic_write_text(self.run_dir / SUMMARY_FILE, json.dumps(summary, indent=2, sort_keys=True) + "\n")
+        """``summary.json`` (final metrics, validation), atomically, in strict JSON (NaN as null)."""
+        return write_json(self.run_dir / SUMMARY_FILE, summary)
 
     def close(self) -> None:
         if not self._file.closed:

@@ -2,21 +2,19 @@
 
 An update allocates and frees tensors whose sizes vary from update to update
 (e.g. the aux heads' length-grouped episode segments), so glibc's
-heap fragments: the memory in live blocks stays flat (measured: 418 MiB for
-the memory benchmark's run over 400 updates, Python objects flat too) while
-the free blocks malloc keeps between them grow (60 → 260 MiB), and RSS with
-them (+265 MiB over the benchmark's 20 minutes with the cap off). That is not a leak, but on a
-machine running for days it is memory the run holds and does not use.
+heap fragments: the memory in live blocks stays flat while the free blocks
+malloc keeps between them grow, and RSS with them. That is not a leak, but on
+a machine running for days it is memory the run holds and does not use.
 
 :class:`FreeMemoryCap` measures the process's RSS after its second update (the
 warm footprint: every buffer of a collection and an update touched once) and,
 after each later update, if RSS exceeds that footprint by more than the slack,
-returns malloc's free pages to the kernel (``malloc_trim``, ~15 ms here; the
-pages malloc reuses later are faulted back in). So RSS stays within the slack
-of the warm footprint. Measured in the memory benchmark (20 minutes, side by
-side with the cap off): RSS +40 MiB end - start vs +265 MiB without the cap,
-one trim per ~4 updates returning ~190 MiB each, 735 vs 757 updates in the
-same minutes. If RSS is still over the line right after a trim, the memory is
+returns malloc's free pages to the kernel (``malloc_trim``; the pages malloc
+reuses later are faulted back in). So RSS stays within the slack of the warm
+footprint. On against off, each with and without ``trainer.reuse_freed_memory``
+(which keeps freed blocks, the other way): BENCHMARKS.md "Memory over a
+training run" (RSS growth, live bytes, trims, CPU time and page faults per
+update). If RSS is still over the line right after a trim, the memory is
 live (a growing buffer, a leak): the cap says so once, in a warning with the
 numbers, and takes the new RSS as its footprint, so that it does not trim
 after every update.

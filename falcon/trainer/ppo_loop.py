@@ -3,7 +3,7 @@
 One update:
 
 1. a torchrl collector (``collector.backend``: the batched env here, or K
-   worker processes / Ray actors, see ``collectors.py``) steps the env for
+   worker processes / Ray actors, see ``collection/``) steps the env for
    ``rollout_length`` steps with trunk + critic + sampling actor, giving a
    ``(B, T)`` batch with ``V(s_t)`` already computed (one trunk pass per frame);
 2. per-batch callbacks run (debug streams, see ``callbacks.py``);
@@ -17,12 +17,21 @@ One update:
 Exact resume: the run is cut into segments of ``checkpoint_every`` updates.
 Each segment starts collection on the env(s) re-seeded from
 ``(seed, update)`` and fully reset, right after the checkpoint of that update
-was written (``collectors.py`` says how for each backend). A resumed run
+was written (``collection/`` says how for each backend). A resumed run
 restores the checkpoint (weights, optimizer, RNG states, counters) and
 starts the same segment the same way, so everything it computes afterwards
 equals the uninterrupted run. The price: episodes running
 at a checkpoint boundary are cut (their last step still bootstraps from the
-critic, so advantages stay unbiased).
+critic, so advantages stay unbiased). ``resume=true`` checks the config
+given against the one saved in the checkpoint and passes over an unreadable
+newest checkpoint (``resume.py``).
+
+Stopping early: Ctrl-C (SIGINT) or SIGTERM lets the current update finish,
+writes a full checkpoint of it and raises :class:`TrainingInterrupted`
+(``interrupts.py``); an interrupted run writes no ``summary.json`` (that file
+marks a finished run; ``falcon-report`` reads an unfinished one from
+``metrics.jsonl``). A write that fails for the file system's sake (full disk,
+permissions) raises :class:`RunWriteError` (``run_dir.py``).
 """
 
 from __future__ import annotations
@@ -38,24 +47,22 @@ from tensordict import TensorDictBase
 from tqdm.auto import tqdm
 
 from falcon import keys
+from falcon.checkpoints import save_policy_checkpoint
 from falcon.errors import FalconInputError
+from falcon.runfiles import SUMMARY_FILE
 from falcon.trainer.advantage import ADVANTAGE, VALUE_TARGET, compute_gae
 from falcon.trainer.allocator import reuse_freed_memory
 from falcon.trainer.build import EnvFactory, build_training, config_summary
 from falcon.trainer.callbacks import BatchCallback, close_callbacks, make_viz_callback
-from falcon.trainer.checkpoint import (
-    CheckpointDir,
-    init_policy_from,
-    load_full_checkpoint,
-    restore_full_checkpoint,
-    save_full_checkpoint,
-    save_policy_checkpoint,
-)
-from falcon.trainer.collectors import CollectorFailure, make_collection
+from falcon.trainer.checkpoint import CheckpointDir, init_policy_from, restore_full_checkpoint, save_full_checkpoint
+from falcon.trainer.collection import CollectorFailure, make_collection
 from falcon.trainer.config import TrainConfig, validate_config
 from falcon.trainer.episode_stats import batch_statistics
+from falcon.trainer.interrupts import InterruptGuard, StopNow, TrainingInterrupted
 from falcon.trainer.loggers import RunLogger
 from falcon.trainer.memory_cap import FreeMemoryCap
+from falcon.trainer.resume import check_resumed_config, newest_readable_full
+from falcon.trainer.run_dir import check_writable, writing
 from falcon.trainer.seeding import seed_everything, segment_seed
 
 log = logging.getLogger(__name__)
@@ -115,6 +122,7 @@ class PPOTrainer:
                  callbacks: Sequence[BatchCallback] = ()):
         self.cfg = validate_config(cfg)
         self.run_dir = Path(run_dir)
+        check_writable(self.run_dir)
         self.env_factory = env_factory
         t = cfg.trainer
         if t.num_threads is not None:
@@ -123,7 +131,7 @@ class PPOTrainer:
             reuse_freed_memory()
         self.memory_cap = FreeMemoryCap(t.free_memory_slack_mib)
         self.checkpoints = CheckpointDir(self.run_dir / "checkpoints", keep_full=t.keep_full_checkpoints)
-        resume_from = self._resume_path()
+        resume_from, payload = self._resume_from()
         seed_everything(cfg.seed)
         self.parts = build_training(cfg, env_factory)
         self.net, self.env, self.loss = self.parts.net, self.parts.env, self.parts.loss
@@ -132,12 +140,15 @@ class PPOTrainer:
         self.num_envs = int(self.env.batch_size[0])
         self.frames_per_batch = self.num_envs * t.rollout_length
         self.update = self.frames = self.episodes = 0
+        self._saved_update: int | None = None  # the update of the newest full checkpoint on disk known good
         self.started_from = "scratch"
         if resume_from is not None:
-            counters = restore_full_checkpoint(load_full_checkpoint(resume_from), net=self.net,
-                                               aux_heads=self.aux_heads, optimizer=self.optimizer)
+            counters = restore_full_checkpoint(payload, net=self.net, aux_heads=self.aux_heads,
+                                               optimizer=self.optimizer, path=resume_from)
+            del payload
             self.update, self.frames, self.episodes = counters["update"], counters["frames"], counters["episodes"]
             self.started_from = f"resume:{resume_from}"
+            self._saved_update = self.update  # (its file was just read back)
             log.info("resumed from %s at update %d (%d frames)", resume_from, self.update, self.frames)
         elif cfg.init_from is not None:
             init_policy_from(self.net, cfg.init_from, reset_critic=cfg.reset_critic)
@@ -158,17 +169,22 @@ class PPOTrainer:
         self._stop_requested = False
 
     # --- setup helpers ----------------------------------------------------------------
-    def _resume_path(self) -> Path | None:
-        latest = self.checkpoints.latest_full()
-        if self.cfg.resume:
-            if latest is None:
-                log.warning("resume=true but %s holds no full checkpoint: starting a new run", self.checkpoints.root)
-            return latest
-        if latest is not None:
-            raise FalconInputError(
-                f"the run dir already holds checkpoints ({latest.name}); pass resume=true to continue it, "
-                "or choose another hydra.run.dir / seed", path=self.run_dir, field="resume")
-        return None
+    def _resume_from(self) -> tuple[Path | None, dict | None]:
+        """The full checkpoint ``resume=true`` continues from and its payload, its config checked (see ``resume.py``)."""
+        if not self.cfg.resume:
+            latest = self.checkpoints.latest_full()
+            if latest is not None:
+                raise FalconInputError(
+                    f"the run dir already holds checkpoints ({latest.name}); pass resume=true to continue it, "
+                    "or choose another hydra.run.dir / seed", path=self.run_dir, field="resume")
+            return None, None
+        found = newest_readable_full(self.checkpoints)
+        if found is None:
+            log.warning("resume=true but %s holds no full checkpoint: starting a new run", self.checkpoints.root)
+            return None, None
+        path, payload = found
+        check_resumed_config(payload.get("config") or {}, config_summary(self.cfg), self.cfg.resume_allow_changes, path)
+        return path, payload
 
     def _counters(self) -> dict:
         return {"update": self.update, "frames": self.frames, "episodes": self.episodes,
@@ -245,25 +261,52 @@ class PPOTrainer:
         })
         return scalars
 
+    def _write_failure_hint(self) -> str:
+        latest = self.checkpoints.latest_full()
+        where = f"from {latest.name}" if latest is not None else "(no full checkpoint yet: it starts anew)"
+        return f"; free space or fix the permissions, then run again with resume=true to continue {where}"
+
     def save_checkpoint(self, final: bool = False) -> None:
         """Policy-only and full checkpoints of the current update (atomic); ``final`` adds ``policy_final.pt``."""
         meta = {"name": self.cfg.name, "seed": self.cfg.seed, **self._counters()}
         if final:
-            save_policy_checkpoint(self.checkpoints.policy_path("final"), self.net, meta)
-            if self.checkpoints.full_path(self.update).exists():  # this update's checkpoint was just written
+            path = self.checkpoints.policy_path("final")
+            with writing("checkpoint", path, self._write_failure_hint):
+                save_policy_checkpoint(path, self.net, meta)
+            if self._saved_update == self.update:  # this update's checkpoint was just written
                 return
-        save_policy_checkpoint(self.checkpoints.policy_path(self.update), self.net, meta)
-        save_full_checkpoint(self.checkpoints.full_path(self.update), net=self.net, aux_heads=self.aux_heads,
-                             optimizer=self.optimizer, counters=self._counters(), config=config_summary(self.cfg),
-                             meta=meta)
+        path = self.checkpoints.full_path(self.update)
+        with writing("checkpoint", path, self._write_failure_hint):
+            save_policy_checkpoint(self.checkpoints.policy_path(self.update), self.net, meta)
+            save_full_checkpoint(path, net=self.net, aux_heads=self.aux_heads, optimizer=self.optimizer,
+                                 counters=self._counters(), config=config_summary(self.cfg), meta=meta)
+        self._saved_update = self.update
         self.checkpoints.prune()
 
     def request_stop(self) -> None:
         """Ends :meth:`train` after the current update, as if ``total_frames`` were reached (e.g. from a callback)."""
         self._stop_requested = True
 
+    def _interrupted(self, signum: int) -> TrainingInterrupted:
+        saved = self.checkpoints.full_path(self.update) if self._saved_update == self.update else None
+        return TrainingInterrupted(signum, self.update, self.frames, saved)
+
     def train(self) -> dict:
-        """Trains until ``trainer.total_frames``; returns the summary (also written to ``summary.json``)."""
+        """Trains until ``trainer.total_frames``; returns the summary (also written to ``summary.json``).
+
+        Raises :class:`TrainingInterrupted` on SIGINT / SIGTERM (after a full
+        checkpoint of the update in progress, see ``interrupts.py``) and
+        :class:`RunWriteError` when a file of the run cannot be written.
+        """
+        try:
+            with InterruptGuard() as guard:
+                return self._train(guard)
+        except StopNow as stop:  # a second signal: out at once, the collectors and streams closed on the way
+            raise self._interrupted(stop.signum) from None
+        finally:
+            self.logger.close()
+
+    def _train(self, guard: InterruptGuard) -> dict:
         from falcon.trainer.validation import final_summary
 
         cfg = self.cfg
@@ -273,10 +316,11 @@ class PPOTrainer:
         bar = tqdm(total=total, initial=min(self.frames, total), unit="frame", unit_scale=True, dynamic_ncols=True,
                    disable=not cfg.logger.progress_bar, desc=cfg.name)
         try:
-            while self.frames < total and not self._stop_requested:
+            while self.frames < total and not self._stop_requested and guard.signum is None:
                 scalars = self.train_step()
                 if self.update % cfg.logger.log_every == 0:
-                    self.logger.log(scalars, update=self.update, frames=self.frames)
+                    with writing("metrics row", self.logger.metrics_path, self._write_failure_hint):
+                        self.logger.log(scalars, update=self.update, frames=self.frames)
                 bar.update(min(self.frames, total) - bar.n)
                 bar.set_postfix(fps=f"{scalars['fps/total']:.0f}", upd=self.update,
                                 succ=f"{scalars.get('episode/success', float('nan')):.2f}")
@@ -292,11 +336,15 @@ class PPOTrainer:
             bar.close()
             self._close_collector()
             close_callbacks(self.callbacks)
+        if guard.signum is not None:  # the update in progress is done: its checkpoint, then out
+            self.save_checkpoint(final=self.frames >= total)
+            raise self._interrupted(guard.signum)
         self.save_checkpoint(final=True)
+        guard.immediate = True  # training is done and saved: a signal during validation stops at once
         wall = time.perf_counter() - t_start
         summary = final_summary(self, wall_seconds=wall, frames_this_run=self.frames - frames_start)
-        self.logger.write_summary(summary)
-        self.logger.close()
+        with writing("summary", self.run_dir / SUMMARY_FILE, self._write_failure_hint):
+            self.logger.write_summary(summary)
         return summary
 
 

@@ -18,11 +18,9 @@ from tensordict import TensorDictBase
 from torchrl.envs import EnvBase
 
 from falcon import keys
+from falcon.runfiles import TABLE_METRICS, read_metrics
 
 log = logging.getLogger(__name__)
-
-#: metrics of the summary tables (SPEC §8), in the paper's column order
-TABLE_METRICS = ("success", "spl", "stl", "psc", "h_coll")
 
 
 class RandomPolicy:
@@ -100,8 +98,6 @@ def validate(trainer) -> dict[str, dict[str, float]]:
 
 def final_summary(trainer, *, wall_seconds: float, frames_this_run: int) -> dict:
     """The run's summary: counters, throughput, last training episodes' metrics, validation."""
-    from falcon.trainer.loggers import read_metrics
-
     cfg = trainer.cfg
     history = read_metrics(trainer.logger.metrics_path) if trainer.logger.metrics_path.exists() else []
     tail = history[-max(1, len(history) // 10):] if history else []

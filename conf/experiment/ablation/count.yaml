@@ -1,10 +1,11 @@
 # @package _global_
-# SPEC Table II row "+Count": R_pointnav + the human-count head.
+# A SPEC Table II row (its label below): R_pointnav + the human-count head.
 # Fine-tune from the PointNav pretraining as in the paper (SPEC §7):
 #   falcon-train experiment=ablation/count init_from=outputs/pointnav_pretrain/seed0/checkpoints/policy_final.pt
 defaults:
-  - override /env: socialnav
   - override /reward: pointnav
   - override /aux: count
 
-name: ablation_count  # names the run dir and the row of falcon-report ablation
+name: ablation_count  # names the run dir
+label: "+Count"  # its row in falcon-report ablation (SPEC Table II)
+table_row: 2  # the row's place in Table II

@@ -1,10 +1,9 @@
 # @package _global_
-# SPEC Table II row "+SCP": R_socialnav (social-compliance penalties on), no auxiliary heads.
+# A SPEC Table II row (its label below): R_socialnav (social-compliance penalties on), no auxiliary heads.
 # Fine-tune from the PointNav pretraining as in the paper (SPEC §7):
 #   falcon-train experiment=ablation/scp init_from=outputs/pointnav_pretrain/seed0/checkpoints/policy_final.pt
-defaults:
-  - override /env: socialnav
-  - override /reward: socialnav
-  - override /aux: none
+# The env, reward (R_socialnav) and heads (none) are config.yaml's defaults.
 
-name: ablation_scp  # names the run dir and the row of falcon-report ablation
+name: ablation_scp  # names the run dir
+label: "+SCP"  # its row in falcon-report ablation (SPEC Table II)
+table_row: 5  # the row's place in Table II

@@ -9,7 +9,10 @@ from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
 
 from falcon import keys
+from falcon.envs.transforms.reward_config import RewardConfig
 from falcon.envs.transforms.reward_term import RewardTerm, check_weight
+
+_DEFAULT = RewardConfig()  # the constructors' defaults are the reward config's
 
 
 class CollisionPenalty(RewardTerm):
@@ -20,8 +23,9 @@ class CollisionPenalty(RewardTerm):
     fired; SPEC §4).
 
     Args:
-        beta_static_collision: penalty when a forward step slid along an obstacle (SPEC §4: 0.005).
-        beta_human_collision: penalty when the robot touched a human at this step (SPEC §4: 0.015).
+        beta_static_collision: penalty when a forward step slid along an obstacle.
+        beta_human_collision: penalty when the robot touched a human at this step.
+        Defaults: :class:`~falcon.envs.transforms.reward_config.RewardConfig`'s (SPEC §4).
         A weight of 0.0 switches its part off (the key is still written).
 
     Examples:
@@ -57,7 +61,11 @@ class CollisionPenalty(RewardTerm):
     sign = -1.0
     input_fields = ("static_collision", "human_collision")
 
-    def __init__(self, beta_static_collision: float = 0.005, beta_human_collision: float = 0.015) -> None:
+    def __init__(
+        self,
+        beta_static_collision: float = _DEFAULT.beta_static_collision,
+        beta_human_collision: float = _DEFAULT.beta_human_collision,
+    ) -> None:
         self.beta_static_collision = check_weight(beta_static_collision, "reward.beta_static_collision")
         self.beta_human_collision = check_weight(beta_human_collision, "reward.beta_human_collision")
         super().__init__()

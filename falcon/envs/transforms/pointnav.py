@@ -10,7 +10,10 @@ from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
 
 from falcon import keys
+from falcon.envs.transforms.reward_config import RewardConfig
 from falcon.envs.transforms.reward_term import RewardTerm, check_weight
+
+_DEFAULT = RewardConfig()  # the constructors' defaults are the reward config's
 
 
 def pointnav_reward(geodesic_delta, success, beta_distance: float, slack: float, beta_success: float):
@@ -46,9 +49,10 @@ class PointNavReward(RewardTerm):
     earns ``-β_d·Δd > 0``. The env's own reward is 0 when this term is used.
 
     Args:
-        beta_distance: weight of the geodesic progress, per metre (SPEC §4: 1.5).
-        slack: constant cost per step (SPEC §4: 0.002).
-        beta_success: bonus when the episode succeeds at this step (SPEC §4: 10.0).
+        beta_distance: weight of the geodesic progress, per metre.
+        slack: constant cost per step.
+        beta_success: bonus when the episode succeeds at this step.
+        Defaults: :class:`~falcon.envs.transforms.reward_config.RewardConfig`'s (SPEC §4).
         A weight of 0.0 switches its part off (the key is still written).
 
     Examples:
@@ -82,7 +86,12 @@ class PointNavReward(RewardTerm):
     sign = 1.0
     input_fields = ("geodesic_delta", "success")
 
-    def __init__(self, beta_distance: float = 1.5, slack: float = 0.002, beta_success: float = 10.0) -> None:
+    def __init__(
+        self,
+        beta_distance: float = _DEFAULT.beta_distance,
+        slack: float = _DEFAULT.slack,
+        beta_success: float = _DEFAULT.beta_success,
+    ) -> None:
         self.beta_distance = check_weight(beta_distance, "reward.beta_distance")
         self.slack = check_weight(slack, "reward.slack")
         self.beta_success = check_weight(beta_success, "reward.beta_success")

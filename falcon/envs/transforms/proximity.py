@@ -9,7 +9,10 @@ from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
 
 from falcon import keys
+from falcon.envs.transforms.reward_config import RewardConfig
 from falcon.envs.transforms.reward_term import RewardTerm, check_weight
+
+_DEFAULT = RewardConfig()  # the constructors' defaults are the reward config's
 
 
 class ProximityPenalty(RewardTerm):
@@ -20,10 +23,11 @@ class ProximityPenalty(RewardTerm):
     below ``goal_cancel_distance`` (a goal next to a human must stay reachable).
 
     Args:
-        beta_proximity: weight per close human (SPEC §4: 0.003).
-        proximity_radius: humans closer than this (metres, centre to centre) count (SPEC §4: 2.0).
-        proximity_sigma: length scale σ of the exponential, metres (SPEC §4: 2.0).
-        goal_cancel_distance: no penalty when the goal is within this geodesic distance, metres (SPEC §4: 2.0).
+        beta_proximity: weight per close human.
+        proximity_radius: humans closer than this (metres, centre to centre) count.
+        proximity_sigma: length scale σ of the exponential, metres.
+        goal_cancel_distance: no penalty when the goal is within this geodesic distance, metres.
+        Defaults: :class:`~falcon.envs.transforms.reward_config.RewardConfig`'s (SPEC §4).
 
     Examples:
         >>> import torch
@@ -61,10 +65,10 @@ class ProximityPenalty(RewardTerm):
 
     def __init__(
         self,
-        beta_proximity: float = 0.003,
-        proximity_radius: float = 2.0,
-        proximity_sigma: float = 2.0,
-        goal_cancel_distance: float = 2.0,
+        beta_proximity: float = _DEFAULT.beta_proximity,
+        proximity_radius: float = _DEFAULT.proximity_radius,
+        proximity_sigma: float = _DEFAULT.proximity_sigma,
+        goal_cancel_distance: float = _DEFAULT.goal_cancel_distance,
     ) -> None:
         self.beta_proximity = check_weight(beta_proximity, "reward.beta_proximity")
         self.proximity_radius = check_weight(proximity_radius, "reward.proximity_radius")

@@ -9,7 +9,6 @@ so that the trainer can log them at the steps where ``done`` is True.
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Mapping
 from typing import Any
 
@@ -24,42 +23,17 @@ from falcon import keys
 from falcon.envs.transforms.collision import CollisionPenalty
 from falcon.envs.transforms.pointnav import PointNavReward
 from falcon.envs.transforms.proximity import ProximityPenalty
+from falcon.envs.transforms.reward_config import RewardConfig
 from falcon.envs.transforms.trajectory import TrajectoryObstructionPenalty
 from falcon.errors import FalconInputError
+
+__all__ = ["RewardConfig", "TERM_KEYS", "EpisodeSum", "build_reward_transforms"]
 
 #: (term key, episode-total key) of every reward term, in stack order.
 TERM_KEYS: tuple[tuple[NestedKey, NestedKey], ...] = tuple(
     (term, (keys.EPISODE_REWARD_TERMS, term[-1]))
     for term in (keys.R_POINTNAV, keys.R_COLLISION, keys.R_PROXIMITY, keys.R_TRAJECTORY)
 )
-
-
-@dataclasses.dataclass
-class RewardConfig:
-    """Weights of the SPEC §4 reward; 0.0 switches a part off (its key is still written)."""
-
-    beta_distance: float = 1.5  # per metre of geodesic progress (-β_d·Δd)
-    slack: float = 0.002  # constant cost per step
-    beta_success: float = 10.0  # bonus on success
-    beta_static_collision: float = 0.005  # per step whose forward move slid along an obstacle
-    beta_human_collision: float = 0.015  # per step touching a human
-    beta_proximity: float = 0.003  # per human closer than proximity_radius, times exp(-d/σ)
-    proximity_radius: float = 2.0  # metres, centre to centre
-    proximity_sigma: float = 2.0  # metres, σ of exp(-d/σ)
-    beta_trajectory: float = 0.0005  # β_traj, divided by (k+1) for the future step k = 1..H
-    trajectory_threshold: float = 0.05  # metres, the robot obstructs a future point closer than this
-    goal_cancel_distance: float = 2.0  # metres (geodesic): no proximity / trajectory penalty this close to the goal
-
-    @classmethod
-    def from_mapping(cls, values: Mapping[str, Any]) -> RewardConfig:
-        """Build from a dict or OmegaConf node; unknown names raise :class:`FalconInputError`."""
-        names = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(values) - names)
-        if unknown:
-            raise FalconInputError(
-                f"unknown key(s) {unknown}; accepted: {sorted(names)}", path="reward config", field=f"reward.{unknown[0]}"
-            )
-        return cls(**{k: values[k] for k in values})
 
 
 class EpisodeSum(RewardSum):

@@ -9,7 +9,10 @@ from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
 
 from falcon import keys
+from falcon.envs.transforms.reward_config import RewardConfig
 from falcon.envs.transforms.reward_term import RewardTerm, check_weight
+
+_DEFAULT = RewardConfig()  # the constructors' defaults are the reward config's
 
 
 class TrajectoryObstructionPenalty(RewardTerm):
@@ -23,9 +26,10 @@ class TrajectoryObstructionPenalty(RewardTerm):
     is below ``goal_cancel_distance``.
 
     Args:
-        beta_trajectory: weight β_traj (SPEC §4: 0.0005).
-        trajectory_threshold: the robot obstructs a future point closer than this, metres (SPEC §4: 0.05).
-        goal_cancel_distance: no penalty when the goal is within this geodesic distance, metres (SPEC §4: 2.0).
+        beta_trajectory: weight β_traj.
+        trajectory_threshold: the robot obstructs a future point closer than this, metres.
+        goal_cancel_distance: no penalty when the goal is within this geodesic distance, metres.
+        Defaults: :class:`~falcon.envs.transforms.reward_config.RewardConfig`'s (SPEC §4).
 
     Examples:
         >>> import torch
@@ -65,9 +69,9 @@ class TrajectoryObstructionPenalty(RewardTerm):
 
     def __init__(
         self,
-        beta_trajectory: float = 0.0005,
-        trajectory_threshold: float = 0.05,
-        goal_cancel_distance: float = 2.0,
+        beta_trajectory: float = _DEFAULT.beta_trajectory,
+        trajectory_threshold: float = _DEFAULT.trajectory_threshold,
+        goal_cancel_distance: float = _DEFAULT.goal_cancel_distance,
     ) -> None:
         self.beta_trajectory = check_weight(beta_trajectory, "reward.beta_trajectory")
         self.trajectory_threshold = check_weight(trajectory_threshold, "reward.trajectory_threshold")

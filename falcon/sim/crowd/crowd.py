@@ -255,11 +255,6 @@ class Crowd:
     def mask(self) -> np.ndarray:
         return self._active[:, : self.max_humans]
 
-    @property
-    def lp_feasible(self) -> np.ndarray:
-        """(B, M) bool: False where last step's ORCA program was infeasible (3D fallback used)."""
-        return self._feasible[:, : self.max_humans]
-
     def planned_path(self, env: int, human: int) -> np.ndarray:
         """``(K, 2)`` the human's full planned polyline start -> goal 1 -> goal 2."""
         return np.concatenate([self.goals[env, human, :1], self.path[env, human, : self.path_len[env, human]]])

@@ -38,10 +38,12 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from falcon.assets import SCENES
 from falcon.atomic import write_bytes
 from falcon.sim.scenes import procedural
 from falcon.sim.episodes.episode_sampler import EpisodeSamplerConfig, sample_episodes
 from falcon.sim.episodes.episodes import Episode, load_episodes, save_episodes
+from falcon.sim.episodes.scene_ids import scene_path
 from falcon.sim.navigation.navgrid import build_navgrid
 from falcon.sim.crowd.population import PopulationBins
 from falcon.sim.scenes.loading import load_scene
@@ -54,8 +56,7 @@ DATASETS_VERSION = 1  # bump when the episodes a manifest describes would change
 DATA_DIR_ENV = "FALCON_DATA_DIR"
 DEFAULT_ROOT = Path("~/.cache/falcon-socialnav")
 CASTLE_MAP_NAME = "skokloster-castle_topdown_islands.npy"
-# Where the checkout keeps Habitat-sim's test assets (../shared/scenes beside the repository).
-DEFAULT_CASTLE_MAP = Path(__file__).resolve().parents[3] / "shared" / "scenes" / CASTLE_MAP_NAME
+DEFAULT_CASTLE_MAP = SCENES / CASTLE_MAP_NAME  # shipped in the package (falcon/assets/scenes, Habitat-sim's MIT test assets)
 CASTLE_SCENE_ID = "castle/skokloster-castle.glb"
 CASTLE_MAP_CELL = 0.1  # m, cell of Habitat's top-down map
 _SPLIT_SEED_STRIDE = 10_000  # scene seeds of split k start at k * stride (+ seed * 100 * stride)
@@ -91,7 +92,7 @@ class DatasetOptions:
     seed: int = 0  # base seed of scenes and episodes
     num_scenes: int | None = None  # procedural scenes in the split (None: the split's default)
     episodes_per_scene: int | None = None  # episodes per scene (None: the split's default)
-    castle_map: str | None = None  # path of skokloster-castle_topdown_islands.npy (None: ../shared/scenes)
+    castle_map: str | None = None  # path of skokloster-castle_topdown_islands.npy (None: the packaged copy)
     include_castle: bool = True  # social-proc-hall: add the castle map scene
     navgrid_cell: float = 0.05  # m, grid the episodes are sampled and checked on (the env's)
     robot_radius: float = 0.25  # m, erosion of that grid
@@ -162,16 +163,15 @@ def load_dataset(name: str, split: str, root=None, *, scenes: dict | None = None
                                path="dataset options", field="num_scenes")
     manifest_path = split_dir / "manifest.json"
     episodes_path = split_dir / f"{split}.json.gz"
-    scene_ids = [s["scene_id"] for s in plan["scenes"]]
-    if not (_read_json(manifest_path) == plan and episodes_path.is_file()
-            and all((scene_root / sid).is_file() for sid in scene_ids)):
+    scene_paths = [scene_path(scene_root, s["scene_id"], source=manifest_path) for s in plan["scenes"]]
+    if not (_read_json(manifest_path) == plan and episodes_path.is_file() and all(p.is_file() for p in scene_paths)):
         _build(name, split, plan, opts, scene_root, episodes_path)
         write_bytes(manifest_path, (json.dumps(plan, indent=2, sort_keys=True) + "\n").encode())
     else:
         log.info("%s/%s: reusing %s", name, split, split_dir)
     episodes = load_episodes(episodes_path, scene_root, scenes=scenes, navgrids=navgrids,
                              navgrid_cell=opts.navgrid_cell, robot_radius=opts.robot_radius)
-    return [scene_root / sid for sid in scene_ids], episodes
+    return scene_paths, episodes
 
 
 def split_dir(name: str, split: str, root=None, **options) -> Path:
@@ -243,7 +243,7 @@ def _build(name: str, split: str, plan: dict, opts: DatasetOptions, scene_root: 
             scene = scene_from_topdown(grid, cell=CASTLE_MAP_CELL, name=Path(sid).stem)
         else:
             scene = procedural.generate_scene(entry["family"], entry["seed"])
-        glb = procedural.export_scene(scene, scene_root / Path(sid).parent)
+        glb = procedural.export_scene(scene, scene_path(scene_root, sid, source=episodes_path).parent)
         # Sample on the grid of the file as the env will load it, not of the in-memory mesh.
         scenes[sid] = load_scene(glb)
         navgrid = build_navgrid(scenes[sid], cell=opts.navgrid_cell, robot_radius=opts.robot_radius)

@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from falcon.sim.episodes.episodes import HUMAN_SPEED_RANGE, Episode
+from falcon.sim.episodes.records import DEFAULT_GOAL_RADIUS, HUMAN_SPEED_LIMITS
 from falcon.sim.crowd.population import PopulationBins, humans_for_area
 from falcon.errors import FalconInputError
 
@@ -34,7 +35,7 @@ class EpisodeSamplerConfig:
     max_geodesic: float = 12.0  # m, longest start-goal geodesic distance
     hard_ratio: float = 1.1  # geodesic / Euclidean of a winding ("hard") episode
     hard_share: float = 0.3  # share of episodes that must be winding, in [0, 1]
-    goal_radius: float = 0.2  # m, written as the goal's radius (the success distance)
+    goal_radius: float = DEFAULT_GOAL_RADIUS  # m, written as the goal's radius (the success distance)
     human_clearance: float = 0.35  # m from obstacles to a human waypoint (human radius 0.3 + margin)
     human_start_gap: float = 1.0  # m, least distance of a human's start from the robot's start
     human_separation: float = 0.7  # m, least distance between two humans' starts (> 2 x 0.3)
@@ -59,6 +60,11 @@ class EpisodeSamplerConfig:
                                    path=where, field="min_geodesic")
         if not 0.0 <= self.hard_share <= 1.0:
             raise FalconInputError(f"must be in [0, 1], got {self.hard_share}", path=where, field="hard_share")
+        if self.robot_speed * HUMAN_SPEED_RANGE[1] > HUMAN_SPEED_LIMITS[1]:  # else the loader refuses the file
+            raise FalconInputError(
+                f"must be <= {HUMAN_SPEED_LIMITS[1] / HUMAN_SPEED_RANGE[1]:g} m/s, got {self.robot_speed}: human speeds "
+                f"are up to {HUMAN_SPEED_RANGE[1]} x this and episode files accept at most {HUMAN_SPEED_LIMITS[1]} m/s",
+                path=where, field="robot_speed")
         if self.hard_ratio < 1.0:
             raise FalconInputError(f"must be >= 1 (geodesic >= Euclidean), got {self.hard_ratio}", path=where,
                                    field="hard_ratio")

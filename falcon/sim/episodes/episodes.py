@@ -21,9 +21,15 @@ drawn from the episode id and a seed: U(0.8, 1.2) x robot speed (SPEC §3).
 As in Habitat, a split file whose ``episodes`` list is empty reads its episodes
 from the per-scene files in the ``content/`` folder beside it.
 
-The loader checks every episode (fields and types, scene file present, start,
-goal and human waypoints on one navigable island) and raises one
-:class:`~falcon.errors.FalconInputError` naming the file, the episode and the field.
+The loader checks every episode and raises one
+:class:`~falcon.errors.FalconInputError` naming the file, the episode, the
+field, the value and what is accepted: fields, types and ranges
+(:mod:`falcon.sim.episodes.records`: finite positions, unit quaternions,
+geodesic distance >= 0, goal radius > 0, human speeds in
+``records.HUMAN_SPEED_LIMITS``, counts >= 0, bounded file size), ``scene_id``
+inside the scenes folder (:mod:`falcon.sim.episodes.scene_ids`), the scene
+file present, and start, goal and human waypoints within
+:data:`FLOOR_TOLERANCE` of the scene's floor and on one navigable island.
 """
 
 from __future__ import annotations
@@ -41,11 +47,20 @@ from pathlib import Path
 import numpy as np
 
 from falcon.atomic import write_bytes
-from falcon.errors import FalconInputError
+from falcon.sim.episodes.records import (
+    DEFAULT_GOAL_RADIUS,
+    Record,
+    parse_record,
+    read_episode_records,
+)
+from falcon.sim.episodes.scene_ids import scene_path
 
 log = logging.getLogger(__name__)
 
 HUMAN_SPEED_RANGE = (0.8, 1.2)  # x robot speed, SPEC §3
+# A start, goal or human waypoint may lie this far (m) above or below the scene's
+# floor: Habitat's navmesh sits within ~0.2 m of the floor mesh, and the grid has one floor.
+FLOOR_TOLERANCE = 0.5
 
 
 @dataclass(eq=False)
@@ -62,7 +77,7 @@ class Episode:
     human_start_yaw: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (n,) rad
     human_speeds: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (n,) m/s
     floor_z: float = 0.0  # m, project-frame height of the points (the floor)
-    goal_radius: float = 0.2  # m, written as goals[0].radius
+    goal_radius: float = DEFAULT_GOAL_RADIUS  # m, written as goals[0].radius
 
     @property
     def human_num(self) -> int:
@@ -153,105 +168,7 @@ def save_episodes(path, episodes: Sequence[Episode], scenes: Mapping[str, object
     return path
 
 
-# --- reading --------------------------------------------------------------------------
-def _read_gzip_json(path: Path) -> list:
-    try:
-        with gzip.open(path, "rt", encoding="utf-8") as f:
-            data = json.load(f)
-    except FileNotFoundError as err:
-        raise FalconInputError("episode file not found", path=path) from err
-    except (OSError, EOFError, UnicodeDecodeError, json.JSONDecodeError) as err:
-        raise FalconInputError(f"not a gzip JSON episode file ({type(err).__name__}: {err})", path=path) from err
-    if not isinstance(data, dict) or not isinstance(data.get("episodes"), list):
-        raise FalconInputError('expected a JSON object with an "episodes" list', path=path, field="episodes")
-    return data["episodes"]
-
-
-def read_episode_records(path) -> list[tuple[Path, int, dict]]:
-    """``(file, index, record)`` for every episode of a split file, following ``content/`` when it is empty."""
-    path = Path(path)
-    records = _read_gzip_json(path)
-    if records:
-        return [(path, k, r) for k, r in enumerate(records)]
-    content = path.parent / "content"
-    files = sorted(content.glob("*.json.gz")) if content.is_dir() else []
-    return [(f, k, r) for f in files for k, r in enumerate(_read_gzip_json(f))]
-
-
-class _Record:
-    """Typed access to one raw episode record; every failure names file, episode and field."""
-
-    def __init__(self, path: Path, index: int, raw):
-        self.path, self.index = path, index
-        if not isinstance(raw, dict):
-            raise FalconInputError(f"episode #{index}: expected a JSON object, got {type(raw).__name__}",
-                                   path=path, field=f"episodes[{index}]")
-        self.raw = raw
-        self.id = "?"
-        eid = self.get(raw, "episode_id", (str, int))
-        self.id = str(eid)
-
-    def error(self, name: str, message: str) -> FalconInputError:
-        return FalconInputError(f"episode {self.id!r} (#{self.index}): {message}", path=self.path, field=name)
-
-    def get(self, obj: dict, name: str, types, where: str = "", default=...):
-        if name not in obj:
-            if default is not ...:
-                return default
-            raise self.error(where + name, "missing")
-        value = obj[name]
-        if not isinstance(value, types) or isinstance(value, bool):
-            accepted = " or ".join(t.__name__ for t in (types if isinstance(types, tuple) else (types,)))
-            raise self.error(where + name, f"expected {accepted}, got {value!r}")
-        return value
-
-    def vector(self, obj: dict, name: str, n: int, where: str = "", default=...) -> np.ndarray:
-        value = self.get(obj, name, list, where, default)
-        if value is default:
-            return value
-        if len(value) != n or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value) \
-                or not all(math.isfinite(v) for v in value):
-            raise self.error(where + name, f"expected a list of {n} finite numbers, got {value!r}")
-        return np.asarray(value, dtype=np.float64)
-
-
-def _unit_quaternion(r: _Record, obj: dict, name: str, where: str, default=...):
-    q = r.vector(obj, name, 4, where, default)
-    if q is not None and abs(np.linalg.norm(q) - 1.0) > 1e-2:
-        raise r.error(where + name, f"expected a unit quaternion [x, y, z, w], got {q.tolist()}")
-    return q
-
-
-def parse_record(path: Path, index: int, raw) -> dict:
-    """Check the fields and types of one record; returns its values in the file frame."""
-    r = _Record(path, index, raw)
-    out = {"episode_id": r.id, "scene_id": r.get(raw, "scene_id", str)}
-    out["start"] = r.vector(raw, "start_position", 3)
-    out["rotation"] = _unit_quaternion(r, raw, "start_rotation", "")
-    goals = r.get(raw, "goals", list)
-    if not goals or not isinstance(goals[0], dict):
-        raise r.error("goals", f"expected a non-empty list of {{position}} objects, got {goals!r}")
-    out["goal"] = r.vector(goals[0], "position", 3, "goals[0].")
-    radius = r.get(goals[0], "radius", (int, float, type(None)), "goals[0].", default=None)
-    out["goal_radius"] = 0.2 if radius is None else float(radius)
-    info = r.get(raw, "info", dict, default={})
-    out["geodesic_distance"] = float(r.get(info, "geodesic_distance", (int, float), "info."))
-    n = r.get(info, "human_num", int, "info.", default=0)
-    if n < 0:
-        raise r.error("info.human_num", f"expected an integer >= 0, got {n}")
-    out["waypoints"] = np.array(
-        [[r.vector(info, f"human_{i}_waypoint_{w}_position", 3, "info.") for w in range(3)] for i in range(n)]
-    ).reshape(n, 3, 3)
-    out["human_rotations"] = [_unit_quaternion(r, info, f"human_{i}_waypoint_0_rotation", "info.", None) for i in range(n)]
-    speeds = [r.get(info, f"human_{i}_speed", (int, float), "info.", default=None) for i in range(n)]
-    for i, s in enumerate(speeds):
-        if s is not None and not (math.isfinite(s) and s > 0):
-            raise r.error(f"info.human_{i}_speed", f"expected a speed > 0 m/s, got {s}")
-    out["speeds"] = speeds
-    out["record"] = r
-    return out
-
-
+# --- reading (the raw records: falcon.sim.episodes.records) ----------------------------
 def load_episodes(
     path,
     scenes_dir,
@@ -265,7 +182,8 @@ def load_episodes(
 ) -> list[Episode]:
     """Read and validate an episode file; positions converted to the project frame.
 
-    ``scenes_dir``: the folder ``scene_id`` paths are relative to. ``scenes`` /
+    ``scenes_dir``: the folder ``scene_id`` paths are relative to (a scene_id
+    that leads outside it is refused before anything is opened). ``scenes`` /
     ``navgrids``: optional caches keyed by scene_id, filled with what the loader
     loads (``load_scene``; ``build_navgrid`` with ``navgrid_cell`` m cells and
     ``robot_radius`` m erosion) so the caller can reuse them. ``speed_seed`` and
@@ -279,19 +197,20 @@ def load_episodes(
     navgrids = {} if navgrids is None else navgrids
     parsed = [parse_record(f, k, raw) for f, k, raw in read_episode_records(path)]
     seen: dict[str, Path] = {}
-    episodes = []
-    for p in parsed:
-        r: _Record = p["record"]
+    for p in parsed:  # every id and scene path checked before the first scene is opened
+        r: Record = p["record"]
         if p["episode_id"] in seen:
             raise r.error("episode_id", f"duplicate id, also in {seen[p['episode_id']]}")
         seen[p["episode_id"]] = r.path
-        sid = p["scene_id"]
+        p["scene_path"] = scene_path(scenes_dir, p["scene_id"], source=r.path, where=f"{r.label}: ")
+    episodes = []
+    for p in parsed:
+        r, sid = p["record"], p["scene_id"]
         if sid not in scenes:
-            scene_path = scenes_dir / sid
-            if not scene_path.is_file():
-                raise r.error("scene_id", f"scene file {scene_path} not found (scene_id is relative to the scenes "
-                                          f"folder {scenes_dir})")
-            scenes[sid] = load_scene(scene_path)
+            if not p["scene_path"].is_file():
+                raise r.error("scene_id", f"scene file {str(p['scene_path'])!r} not found (scene_id is relative to "
+                                          f"the scenes folder {str(scenes_dir)!r})")
+            scenes[sid] = load_scene(p["scene_path"])
         if sid not in navgrids:
             navgrids[sid] = build_navgrid(scenes[sid], cell=navgrid_cell, robot_radius=robot_radius)
         episodes.append(_to_episode(p, scenes[sid], navgrids[sid], speed_seed, robot_speed))
@@ -299,23 +218,44 @@ def load_episodes(
     return episodes
 
 
+def _check_points(p: dict, scene, grid) -> np.ndarray:
+    """``(K, 3)`` project-frame start, goal and human waypoints, each checked to lie on the floor, on one island."""
+    r: Record = p["record"]
+    n = len(p["waypoints"])
+    names = ["start_position", "goals[0].position"] + [
+        f"info.human_{i}_waypoint_{w}_position" for i in range(n) for w in range(3)]
+    file_points = np.concatenate([p["start"][None], p["goal"][None], p["waypoints"].reshape(-1, 3)])
+    with np.errstate(over="ignore", invalid="ignore"):
+        points = scene.from_file_frame(file_points)
+    bad = np.flatnonzero(~np.all(np.isfinite(points), axis=-1))
+    if len(bad):
+        k = bad[0]
+        raise r.error(names[k], f"{file_points[k].tolist()} is not finite in the project frame of {p['scene_id']}")
+    dz = points[:, 2] - grid.floor_z
+    bad = np.flatnonzero(np.abs(dz) > FLOOR_TOLERANCE)
+    if len(bad):
+        k = bad[0]
+        raise r.error(names[k], f"{file_points[k].tolist()} is {dz[k]:+.2f} m from the floor of {p['scene_id']} "
+                                f"(z = {grid.floor_z:.2f} m, project frame); accepted: within {FLOOR_TOLERANCE} m "
+                                "of the floor (one floor per scene)")
+    with np.errstate(over="ignore", invalid="ignore"):  # a point far off the grid: its cell index overflows
+        islands = grid.island_of(points[:, :2])
+    if islands[0] == 0:
+        raise r.error(names[0], f"{file_points[0].tolist()} is not on a navigable cell of {p['scene_id']}")
+    if islands[1] != islands[0]:
+        raise r.error(names[1], f"{file_points[1].tolist()} is not on the start's navigable island")
+    bad = np.flatnonzero(islands[2:] != islands[0]) + 2
+    if len(bad):
+        k = bad[0]
+        raise r.error(names[k], f"{file_points[k].tolist()} is not on the robot's navigable island")
+    return points
+
+
 def _to_episode(p: dict, scene, grid, speed_seed: int, robot_speed: float) -> Episode:
-    """Convert one parsed record to the project frame and check it lies on one navigable island."""
-    r: _Record = p["record"]
-    start3 = scene.from_file_frame(p["start"])
-    goal = scene.from_file_frame(p["goal"])[:2]
-    way = scene.from_file_frame(p["waypoints"])[..., :2] if len(p["waypoints"]) else np.zeros((0, 3, 2))
-    island = int(grid.island_of(start3[:2]))
-    if island == 0:
-        raise r.error("start_position", f"{p['start'].tolist()} is not on a navigable cell of {p['scene_id']}")
-    if int(grid.island_of(goal)) != island:
-        raise r.error("goals[0].position", f"{p['goal'].tolist()} is not on the start's navigable island")
-    if len(way):
-        off = np.argwhere(grid.island_of(way) != island)
-        if len(off):
-            i, w = off[0]
-            raise r.error(f"info.human_{i}_waypoint_{w}_position",
-                          f"{p['waypoints'][i, w].tolist()} is not on the robot's navigable island")
+    """Convert one parsed record to the project frame and check it lies on the floor, on one navigable island."""
+    points = _check_points(p, scene, grid)
+    start3, goal = points[0], points[1, :2]
+    way = points[2:, :2].reshape(-1, 3, 2)
     n = len(way)
     drawn = default_human_speeds(p["episode_id"], n, speed_seed, robot_speed)
     speeds = np.array([drawn[i] if s is None else s for i, s in enumerate(p["speeds"])], dtype=np.float64)

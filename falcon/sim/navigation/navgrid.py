@@ -304,6 +304,7 @@ def build_navgrid(
     robot_radius: float = 0.25,
     robot_height: float = 1.5,
     min_obstacle_height: float = 0.1,
+    max_cells: int | None = None,
 ) -> NavGrid:
     """Navigation grid of a mesh in the project frame (z up, metres).
 
@@ -312,7 +313,10 @@ def build_navgrid(
     ``robot_height``: top of the obstacle band above the floor (m; taller than
     the 1.25 m camera so the robot never drives under a table top).
     ``min_obstacle_height``: bottom of the obstacle band (m); lower bumps are floor.
-    Raises :class:`~falcon.errors.FalconInputError` for a mesh without a floor.
+    ``max_cells``: largest grid to build (cells); None for
+    :data:`falcon.sim.navigation.occupancy.MAX_GRID_CELLS`.
+    Raises :class:`~falcon.errors.FalconInputError` for a mesh without a floor
+    or one whose grid would exceed ``max_cells`` (checked before allocating).
     """
     from falcon.sim.navigation.occupancy import free_mask_from_mesh
 
@@ -324,6 +328,7 @@ def build_navgrid(
         robot_height=robot_height,
         min_obstacle_height=min_obstacle_height,
         source=source,
+        max_cells=max_cells,
     )
     grid = NavGrid.from_free_mask(free, origin, cell, robot_radius=robot_radius, floor_z=floor_z)
     log.debug("navgrid %s: %d x %d cells, free %.1f m², navigable %.1f m², %d islands",

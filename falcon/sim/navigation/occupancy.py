@@ -15,6 +15,10 @@ cheap tests, each catching what the others miss:
    the single-sided walls of scans, which vertical rays never hit).
 
 The floor is the lowest large up-facing horizontal surface.
+
+A grid is sized from the mesh bounds; one past ``max_cells`` cells (default
+:data:`MAX_GRID_CELLS`) is refused before anything is allocated, so a mesh in
+the wrong units (20 km across) gets one clear error, not a MemoryError.
 """
 
 from __future__ import annotations
@@ -29,6 +33,14 @@ _FLOOR_NORMAL_Z = 0.966
 # Tiny offset of the ray origins from cell centres so rays never run exactly
 # along a triangle edge of an axis-aligned floor (embree may slip through).
 _RAY_JITTER = np.array([1.3e-5, 0.7e-5])
+
+# Largest grid built without asking (cells): 200 M cells is a ~700 m square at
+# 5 cm, far beyond a building scan (HM3D/MP3D scenes are tens of metres across).
+# Pass ``max_cells`` (or set this attribute) to allow more; None means this value.
+MAX_GRID_CELLS = 200_000_000
+# Peak memory of building one grid cell (bytes): ray origins and directions,
+# hit arrays, masks and the NavGrid fields (measured ~170 B on a 40 m floor).
+BUILD_BYTES_PER_CELL = 170
 
 
 def detect_floor_z(mesh: trimesh.Trimesh, bin_height: float = 0.1, min_floor_area_m2: float = 1.0,
@@ -64,8 +76,36 @@ def detect_floor_z(mesh: trimesh.Trimesh, bin_height: float = 0.1, min_floor_are
 def grid_frame(bounds_xy: np.ndarray, cell: float) -> tuple[np.ndarray, tuple[int, int]]:
     """Grid origin (x, y) and shape (ny, nx) covering ``bounds_xy`` with a one-cell margin."""
     origin = np.floor(bounds_xy[0] / cell) * cell - cell
-    n = np.ceil((bounds_xy[1] - origin) / cell).astype(np.int64) + 1
+    n = np.ceil((bounds_xy[1] - origin) / cell) + 1  # float: a huge extent must not wrap around int64
     return origin, (int(n[1]), int(n[0]))
+
+
+def check_grid_size(shape: tuple[int, ...], cell: float, source=None, max_cells: int | None = None,
+                    what: str = "navigation grid") -> None:
+    """Raise :class:`FalconInputError` when a grid of ``shape`` cells exceeds ``max_cells``.
+
+    ``max_cells``: the limit in cells; None means :data:`MAX_GRID_CELLS`.
+    Called with the shape only, before the grid is allocated.
+    """
+    limit = MAX_GRID_CELLS if max_cells is None else int(max_cells)
+    cells = 1
+    for n in shape:
+        cells *= int(n)  # Python ints: no overflow for absurd shapes
+    if cells > limit:
+        dims = " x ".join(str(int(n)) for n in shape[::-1])
+        raise FalconInputError(
+            f"the {what} would be {dims} cells of {cell:g} m = {cells:,} cells "
+            f"(~{_human_bytes(cells * BUILD_BYTES_PER_CELL)} to build), over the limit of {limit:,} cells "
+            "(is the scene in the wrong units or scale? else use a coarser cell or raise max_cells)",
+            path=source)
+
+
+def _human_bytes(n: float) -> str:
+    units = ("B", "KiB", "MiB", "GiB", "TiB")
+    power = 0
+    while n >= 1024 and power < len(units) - 1:
+        n, power = n / 1024, power + 1
+    return f"{n:.3g} {units[power]}"
 
 
 def free_mask_from_mesh(
@@ -76,21 +116,29 @@ def free_mask_from_mesh(
     slice_spacing: float = 0.1,
     min_floor_area_m2: float = 1.0,
     source=None,
+    max_cells: int | None = None,
 ) -> tuple[np.ndarray, np.ndarray, float]:
     """``(free (ny, nx) bool, origin (2,), floor_z)`` of ``mesh``.
 
     ``cell``: grid cell (m). ``robot_height``/``min_obstacle_height``: the
     obstacle band above the floor (m). ``slice_spacing``: vertical distance (m)
     between horizontal slices through the band. ``min_floor_area_m2``: smallest
-    horizontal surface that counts as a floor.
+    horizontal surface that counts as a floor. ``max_cells``: largest grid
+    (cells) to build, None for :data:`MAX_GRID_CELLS`.
     """
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
         raise FalconInputError("the mesh is empty (no triangles)", path=source)
     if not (0 <= min_obstacle_height < robot_height):
         raise ValueError(f"need 0 <= min_obstacle_height ({min_obstacle_height}) < robot_height ({robot_height})")
+    if not (np.isfinite(cell) and cell > 0):
+        raise FalconInputError(f"cell must be a positive length in metres, got {cell}", path=source, field="cell")
+    bounds = mesh.bounds
+    if not np.isfinite(bounds).all():
+        raise FalconInputError("the mesh has non-finite vertex coordinates (NaN or inf)", path=source)
+    origin, (ny, nx) = grid_frame(bounds[:, :2], cell)
+    check_grid_size((ny, nx), cell, source=source, max_cells=max_cells)
     floor_z = detect_floor_z(mesh, bin_height=max(min_obstacle_height, cell),
                              min_floor_area_m2=min_floor_area_m2, source=source)
-    origin, (ny, nx) = grid_frame(mesh.bounds[:, :2], cell)
     top = floor_z + robot_height
     xs = origin[0] + (np.arange(nx) + 0.5) * cell + _RAY_JITTER[0]
     ys = origin[1] + (np.arange(ny) + 0.5) * cell + _RAY_JITTER[1]

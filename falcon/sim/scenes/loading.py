@@ -83,6 +83,9 @@ def load_mesh_file(path: Path) -> trimesh.Trimesh:
         raise FalconInputError("the mesh is empty (no triangles)", path=path)
     if not np.all(np.isfinite(mesh.vertices)):
         raise FalconInputError("the mesh has non-finite vertex coordinates", path=path)
+    if mesh.faces.min() < 0 or mesh.faces.max() >= len(mesh.vertices):  # trimesh loads them; the first use fails
+        raise FalconInputError(f"the mesh has face indices outside its {len(mesh.vertices)} vertices (a corrupt file)",
+                               path=path)
     return mesh
 
 

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from falcon.sim.navigation.occupancy import check_grid_size
 from falcon.sim.scenes.boxes import boxes_mesh
 from falcon.sim.scenes.scene import Scene
 from falcon.errors import FalconInputError
@@ -64,15 +65,19 @@ def blocked_rectangles(blocked: np.ndarray) -> np.ndarray:
 
 
 def scene_from_topdown(grid: np.ndarray, cell: float = 0.1, wall_height: float = 2.5, name: str = "topdown",
-                       source: Path | None = None) -> Scene:
+                       source: Path | None = None, max_cells: int | None = None) -> Scene:
     """Extrude the blocked cells of a top-down map into ``wall_height`` m walls on a floor.
 
     ``cell``: map cell side (m). The floor slab spans the whole map; its top is z = 0.
+    ``max_cells``: largest map (cells); None for
+    :data:`falcon.sim.navigation.occupancy.MAX_GRID_CELLS`.
     """
     if not (np.isfinite(cell) and cell > 0):
         raise FalconInputError(f"cell must be a positive length in metres, got {cell}", path=source, field="cell")
     if not (np.isfinite(wall_height) and wall_height > 0):
         raise FalconInputError(f"wall_height must be positive (m), got {wall_height}", path=source, field="wall_height")
+    if np.ndim(grid) == 2:
+        check_grid_size(np.shape(grid), cell, source=source, max_cells=max_cells, what="top-down map")
     nav = navigable_from_map(grid, source)
     ny, nx = nav.shape
     rects = blocked_rectangles(~nav).astype(np.float64) * cell
@@ -89,13 +94,21 @@ def scene_from_topdown(grid: np.ndarray, cell: float = 0.1, wall_height: float =
     return Scene(mesh=mesh, name=name, source=source, to_project=np.eye(4), meta=meta)
 
 
-def load_topdown(path, cell: float = 0.1, wall_height: float = 2.5) -> Scene:
-    """Read a ``.npy`` top-down map and extrude it (see :func:`scene_from_topdown`)."""
+def load_topdown(path, cell: float = 0.1, wall_height: float = 2.5, max_cells: int | None = None) -> Scene:
+    """Read a ``.npy`` top-down map and extrude it (see :func:`scene_from_topdown`).
+
+    A map over ``max_cells`` cells is refused from its header, before its data is read.
+    """
     path = Path(path)
     if not path.is_file():
         raise FalconInputError("file not found", path=path)
     try:
-        grid = np.load(path, allow_pickle=False)
-    except (OSError, ValueError, EOFError) as err:
-        raise FalconInputError(f"cannot read the top-down map ({type(err).__name__}: {err})", path=path) from err
-    return scene_from_topdown(grid, cell=cell, wall_height=wall_height, name=path.stem, source=path)
+        grid = np.load(path, mmap_mode="r", allow_pickle=False)  # maps the file: its size is checked before reading
+    except Exception as err:  # a corrupt header raises many types (ValueError, SyntaxError, tokenize.TokenError)
+        reason = " ".join(str(err).split())[:300]  # one line: some numpy messages span several
+        raise FalconInputError(f"cannot read the top-down map ({type(err).__name__}: {reason})", path=path) from err
+    if np.ndim(grid) == 2:
+        check_grid_size(np.shape(grid), cell, source=path, max_cells=max_cells, what="top-down map")
+    grid = np.array(grid)
+    return scene_from_topdown(grid, cell=cell, wall_height=wall_height, name=path.stem, source=path,
+                              max_cells=max_cells)

@@ -15,10 +15,10 @@ A worker that dies (node lost, OOM-killed, ``ray.kill``) surfaces as
 ``ray.exceptions.RayActorError``, or as an error of the weight transport,
 with an actor that no longer answers; the collection then kills the remaining
 actors and, before the next collection, starts K new ones from the learner's
-current weights (:class:`~falcon.trainer.collectors.WorkerCollection`, up to
-``collector.max_worker_restarts`` times per run; past that the trainer stops
-with :class:`~falcon.trainer.collectors.CollectorFailure` after writing a
-full checkpoint that ``resume=true`` continues from).
+current weights (:class:`~falcon.trainer.collection.workers.WorkerCollection`,
+up to ``collector.max_worker_restarts`` times per run; past that the trainer
+stops with :class:`~falcon.trainer.collection.workers.CollectorFailure` after
+writing a full checkpoint that ``resume=true`` continues from).
 """
 
 from __future__ import annotations
@@ -30,7 +30,9 @@ import sys
 from torchrl.collectors import Collector
 
 from falcon.errors import FalconInputError
-from falcon.trainer.collectors import WorkerCollection
+from falcon.trainer.build import EnvFactory, TrainingParts
+from falcon.trainer.collection.workers import WorkerCollection, worker_env_factories
+from falcon.trainer.config import TrainConfig
 
 log = logging.getLogger(__name__)
 
@@ -142,3 +144,8 @@ class RayCollection(WorkerCollection):
 
             ray.shutdown()
             self._owns_ray = False
+
+
+def build(cfg: TrainConfig, parts: TrainingParts, env_factory: EnvFactory | None = None) -> RayCollection:
+    """K Ray actors, each building its env with ``env_factory`` (default: ``make_env``)."""
+    return RayCollection(cfg, parts.collect_policy, worker_env_factories(cfg, parts, env_factory), cfg.trainer.device)

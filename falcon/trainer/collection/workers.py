@@ -1,13 +1,4 @@
-"""Where the PPO loop's batches come from: the trainer's batched env, or K workers (processes or Ray actors).
-
-``collector.backend`` picks one of torchrl's collectors (nothing home-made):
-
-- ``local``: :class:`torchrl.collectors.Collector` over the trainer's own
-  batched env, stepping the learner's policy modules in this process;
-- ``multiprocess``: :class:`torchrl.collectors.MultiSyncCollector` with
-  ``collector.num_workers`` = K processes on this machine;
-- ``ray``: :class:`torchrl.collectors.distributed.RayCollector` (synchronous)
-  with K actors on a Ray cluster (:mod:`falcon.trainer.ray_backend`).
+"""What every worker backend shares: the worker's env factory and the K-worker collection base.
 
 Worker k builds its own batched env of ``env.num_envs / K`` sub-envs from a
 picklable :class:`WorkerEnvFactory` and steps a CPU copy of the policy beside
@@ -17,13 +8,10 @@ process (on ``trainer.device``). Every backend returns the same batch: shape
 ``(env.num_envs, T)``, whole T-step sequences (rows ``k·B/K … (k+1)·B/K − 1``
 from worker k), on ``trainer.device``, so the recurrent minibatches are unchanged.
 
-Segments (exact resume, see ``ppo_loop.py``): :meth:`start_segment` restarts
-collection from a seed. ``local`` re-seeds the env and builds a fresh
-``Collector`` (which resets it); the worker backends keep their workers and
-call the collector's ``set_seed``, which seeds worker k's env *and* its torch
-RNG (its policy copy samples actions from it) with the k-th seed chained from
-the segment seed, then resets every env. What a segment collects therefore
-depends on the segment seed and the weights only, for every backend.
+Segments (exact resume, see ``ppo_loop.py``): the worker backends keep their
+workers and call the collector's ``set_seed``, which seeds worker k's env
+*and* its torch RNG (its policy copy samples actions from it) with the k-th
+seed chained from the segment seed, then resets every env.
 
 Lost workers: when a worker process or actor dies, the others are stopped and
 K new workers, started from the learner's current weights, collect the next
@@ -44,30 +32,22 @@ import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
-from torchrl.collectors import Collector, MultiSyncCollector
 from torchrl.envs import Compose, EnvBase, InitTracker, Transform, TransformedEnv
 
 from falcon import keys
 from falcon.envs.config import EnvConfig
-from falcon.sim.camera.depth import available_cores
 from falcon.envs.transforms.stack import RewardConfig
+from falcon.sim.camera.depth import available_cores
 from falcon.trainer.allocator import reuse_freed_memory
 from falcon.trainer.build import EnvFactory, TrainingParts, default_env_factory
 from falcon.trainer.config import TrainConfig
+from falcon.trainer.interrupts import ignore_in_worker
 
 log = logging.getLogger(__name__)
 
 
 class CollectorFailure(RuntimeError):
     """Collection workers died more often than ``collector.max_worker_restarts`` allows."""
-
-
-def local_devices(trainer_device: str) -> dict:
-    """Device arguments of the local ``Collector``: env on the CPU, policy and stored batch on ``trainer_device``."""
-    device = torch.device(trainer_device)
-    if device.type == "cpu":
-        return {}
-    return {"policy_device": device, "storing_device": device, "env_device": torch.device("cpu")}
 
 
 class SeededWorkerEnv(TransformedEnv):
@@ -100,6 +80,7 @@ class WorkerEnvFactory:
     reuse_freed_memory: bool = False  # trainer.reuse_freed_memory (same default), applied in the worker process
 
     def __call__(self) -> EnvBase:
+        ignore_in_worker()  # the group's Ctrl-C: the trainer finishes the update with this worker, then stops it
         torch.set_num_threads(self.threads)
         if self.reuse_freed_memory:
             reuse_freed_memory()
@@ -112,10 +93,11 @@ def worker_renderer_threads(cfg: TrainConfig) -> int:
     """Ray-casting threads of each worker's renderer when ``env.renderer_threads`` is null: its share of the cores.
 
     ``multiprocess``: this machine's cores over the K workers (K renderers each
-    on every core would oversubscribe them: measured 2.7 vs 3.0 s a batch for
-    falcon_mini at 64² with 2 workers on 2 cores); ``ray``: the
-    ``collector.cpus_per_worker`` each actor reserves. The images do not depend
-    on the thread count (each ray is cast alone).
+    on every core would oversubscribe them; on against off, i.e.
+    ``env.renderer_threads`` set to the core count: BENCHMARKS.md "Collection
+    workers' renderer threads"); ``ray``: the ``collector.cpus_per_worker``
+    each actor reserves. The images do not depend on the thread count (each
+    ray is cast alone).
     """
     c = cfg.collector
     if c.backend == "ray":
@@ -133,37 +115,6 @@ def worker_env_factories(cfg: TrainConfig, parts: TrainingParts, env_factory: En
     share = dataclasses.replace(cfg.env, num_envs=cfg.env.num_envs // workers, renderer_threads=threads)
     return [WorkerEnvFactory(env_factory or default_env_factory, share, cfg.reward, cfg.seed + k, parts.net.make_primer(),
                              cfg.collector.worker_threads, cfg.trainer.reuse_freed_memory) for k in range(workers)]
-
-
-class LocalCollection:
-    """``collector.backend=local``: a torchrl ``Collector`` over the trainer's batched env and the learner's policy."""
-
-    def __init__(self, env: EnvBase, policy: TensorDictModuleBase, frames_per_batch: int, device: str):
-        self.env, self.policy, self.frames_per_batch, self.device = env, policy, frames_per_batch, device
-        self.collector: Collector | None = None
-        self._iterator = None
-
-    def start_segment(self, seed: int) -> None:
-        """A fresh collector on the env re-seeded with ``seed`` (its construction resets every sub-env)."""
-        self.close()
-        self.env.set_seed(seed)
-        # the env steps on the CPU; with a GPU policy the collector moves each step's data there
-        self.collector = Collector(self.env, self.policy, frames_per_batch=self.frames_per_batch, total_frames=-1,
-                                   auto_register_policy_transforms=True, **local_devices(self.device))
-        self._iterator = iter(self.collector)
-
-    def next_batch(self) -> TensorDictBase:
-        """The next ``(num_envs, T)`` batch."""
-        return next(self._iterator)
-
-    def sync_weights(self) -> None:
-        """Nothing to send: the collector steps the learner's own modules."""
-
-    def close(self) -> None:
-        """Shuts the collector down (the env stays open for the next segment)."""
-        if self.collector is not None:
-            self.collector.shutdown(close_env=False)
-            self.collector = self._iterator = None
 
 
 class WorkerCollection(abc.ABC):
@@ -296,50 +247,3 @@ class WorkerCollection(abc.ABC):
         """Stops the workers (a later :meth:`start_segment` starts new ones)."""
         if self.collector is not None:
             self._shutdown()
-
-
-class MultiprocessCollection(WorkerCollection):
-    """``collector.backend=multiprocess``: torchrl's ``MultiSyncCollector``, one process per worker (spawned)."""
-
-    def _make_collector(self) -> MultiSyncCollector:
-        from torchrl.weight_update import SharedMemWeightSyncScheme
-
-        # atomic: a worker keeps a private copy and sees new weights only when sync_weights sends them
-        self._scheme = SharedMemWeightSyncScheme(atomic=True)
-        return MultiSyncCollector(
-            self.env_factories, self.template, frames_per_batch=self.frames_per_batch, total_frames=-1, device="cpu",
-            cat_results="stack", num_threads=torch.get_num_threads(),  # (the default would lower this process's threads)
-            num_sub_threads=self.cfg.collector.worker_threads, auto_register_policy_transforms=True,
-            weight_sync_schemes={"policy": self._scheme})
-
-    def _a_worker_died(self) -> bool:
-        for proc in self.collector.procs:
-            try:
-                if not proc.is_alive():
-                    return True
-            except ValueError:  # closed: torchrl closes a failed worker's process handle
-                return True
-        return False
-
-    def _shutdown(self) -> None:
-        threads = torch.get_num_threads()
-        try:
-            self.collector.shutdown()
-        finally:
-            self._scheme.shutdown()  # left to __del__ at interpreter exit, it hangs starting a queue thread
-            torch.set_num_threads(threads)  # MultiSyncCollector.shutdown raises this process's thread count
-            self.collector = self._iterator = None
-
-
-def make_collection(cfg: TrainConfig, parts: TrainingParts, env_factory: EnvFactory | None = None):
-    """The collection of ``cfg.collector.backend`` (config validated); call before hooking anything onto the policy."""
-    backend = cfg.collector.backend
-    if backend == "local":
-        frames_per_batch = int(parts.env.batch_size[0]) * cfg.trainer.rollout_length
-        return LocalCollection(parts.env, parts.collect_policy, frames_per_batch, cfg.trainer.device)
-    factories = worker_env_factories(cfg, parts, env_factory)
-    if backend == "multiprocess":
-        return MultiprocessCollection(cfg, parts.collect_policy, factories, cfg.trainer.device)
-    from falcon.trainer.ray_backend import RayCollection
-
-    return RayCollection(cfg, parts.collect_policy, factories, cfg.trainer.device)
