@@ -19,10 +19,13 @@ from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase, TransformedEnv
 
 from falcon import keys
+from falcon.envs.transforms.pointnav import pointnav_reward
+from falcon.envs.transforms.reward_config import RewardConfig
 from falcon.envs.transforms.stack import build_reward_transforms
 
 ROOM = 4.0  # metres, side of the square room (walls at 0 and ROOM)
 STEP = 0.25  # metres per FORWARD
+_R = RewardConfig()  # the release's R_pointnav weights
 TURN = np.deg2rad(10.0)  # radians per TURN_LEFT / TURN_RIGHT
 DT = 0.25  # seconds per step
 
@@ -135,7 +138,8 @@ class FakeSocialNavEnv(EnvBase):
         truncated = (self.steps >= self.max_steps) & ~terminated
         self.delta = geo - self.prev_geo
         self.prev_geo = geo
-        reward = -1.5 * self.delta - 0.002 + 10.0 * success if self.env_reward == "pointnav" else np.zeros(self.num_envs)
+        reward = (pointnav_reward(self.delta, success, _R.beta_distance, _R.slack, _R.beta_success)
+                  if self.env_reward == "pointnav" else np.zeros(self.num_envs))
         self.prev_action = action + 1
         return self._observe(terminated, truncated, success, reward, slid, touched)
 

@@ -3,26 +3,20 @@
 from __future__ import annotations
 
 import subprocess
-import sys
 from pathlib import Path
 from types import SimpleNamespace
 
 import pytest
 import torch
 
-from falcon.envs.config import EnvConfig
-from falcon.envs.make_env import make_env, make_world
 from falcon.viz.rerun_callback import RerunTrainingStream
 from falcon.viz.rerun_stream import RerunRecorder
-
-RERUN = Path(sys.executable).with_name("rerun")
+from rerun_helpers import RERUN, small_val_env
 
 
 @pytest.fixture(scope="module")
 def env(tmp_path_factory):
-    cfg = EnvConfig(num_envs=2, resolution=16, split="val", max_steps=12,
-                    data_dir=str(tmp_path_factory.mktemp("data")), extra={"num_scenes": 1, "episodes_per_scene": 3})
-    return make_env(cfg, seed=0, world=make_world(cfg))
+    return small_val_env(tmp_path_factory.mktemp("data"))
 
 
 @pytest.fixture(scope="module")

@@ -115,7 +115,7 @@ def usage() -> str:
     lines += [f"  {name}" for name in experiment_names()]
     lines += ["", "config groups (GROUP=OPTION):"]
     lines += [f"  {group}: {' | '.join(options)}" for group, options in groups.items()]
-    lines += ["", "falcon-train experiment=NAME --help   shows that run's whole config, every key commented in conf/."]
+    lines += ["", "falcon-train experiment=NAME --help   shows that run's whole config (every key is commented in its schema, falcon/trainer/config.py)."]
     return "\n".join(lines)
 
 

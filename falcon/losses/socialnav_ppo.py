@@ -18,6 +18,7 @@ trainer's business: ``GAE.for_recurrent`` on the full value operator).
 from __future__ import annotations
 
 from collections.abc import Mapping
+from dataclasses import dataclass
 
 import torch
 from tensordict import TensorDict, TensorDictBase
@@ -29,6 +30,17 @@ from torchrl.objectives import ClipPPOLoss, LossModule
 from falcon.auxiliary.config import AuxConfig
 from falcon.errors import FalconInputError
 from falcon.losses.aux_common import AuxLoss
+
+
+@dataclass(frozen=True)
+class PPOCoefficients:
+    """The PPO loss's defaults, declared once (``TrainerConfig``'s ``trainer.*`` fields take theirs from here)."""
+
+    beta_main: float = 1.0  # β_main, weight of the PPO loss in L_total
+    clip_epsilon: float = 0.2  # PPO ratio clip
+    critic_coeff: float = 0.5  # value-loss coefficient
+    entropy_coeff: float = 0.01  # entropy-bonus coefficient
+    normalize_advantage: bool = False  # the release does not normalise advantages
 
 
 class SocialNavLoss(LossModule):
@@ -86,12 +98,12 @@ class SocialNavLoss(LossModule):
         actor_head_probabilistic: TensorDictModuleBase,
         critic_head: TensorDictModuleBase,
         aux: Mapping[str, tuple[TensorDictModuleBase, LossModule]] | None = None,
-        beta_main: float = 1.0,
+        beta_main: float = PPOCoefficients.beta_main,
         beta_aux: float = AuxConfig.beta_aux,
-        clip_epsilon: float = 0.2,
-        critic_coeff: float = 0.5,
-        entropy_coeff: float = 0.01,
-        normalize_advantage: bool = False,
+        clip_epsilon: float = PPOCoefficients.clip_epsilon,
+        critic_coeff: float = PPOCoefficients.critic_coeff,
+        entropy_coeff: float = PPOCoefficients.entropy_coeff,
+        normalize_advantage: bool = PPOCoefficients.normalize_advantage,
         **ppo_kwargs,
     ) -> None:
         super().__init__()

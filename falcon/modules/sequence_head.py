@@ -36,6 +36,7 @@ import torch
 from torch import nn
 from torch.func import functional_call
 
+from falcon.auxiliary.config import AuxConfig
 from falcon.modules.attention import EpisodeSelfAttention
 from falcon.modules.segments import EpisodeSegments
 
@@ -59,10 +60,10 @@ class EpisodeSequenceHead(nn.Module):
         self,
         in_features: int,
         out_features: int,
-        hidden_size: int = 128,
+        hidden_size: int = AuxConfig.hidden_size,
         lstm_layers: int = 1,
         bidirectional: bool = False,
-        num_heads: int = 4,
+        num_heads: int = AuxConfig.num_heads,
         causal: bool | None = None,
     ):
         super().__init__()

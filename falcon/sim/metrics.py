@@ -27,10 +27,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from falcon import keys
 from falcon.errors import FalconInputError
 
-# The names written under ``keys.EPISODE_METRICS`` (the env adds ``episode_index``).
-METRICS = ("success", "spl", "stl", "psc", "h_coll", "path_length", "num_steps")
+# The names this module computes, written under ``keys.EPISODE_METRICS`` (falcon/keys.py names them; the env adds
+# ``episode_index``).
+METRICS = tuple(name for name in keys.METRIC_NAMES if name != "episode_index")
 
 
 @dataclass(frozen=True)

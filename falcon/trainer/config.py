@@ -26,6 +26,7 @@ from falcon.auxiliary.config import AuxConfig
 from falcon.envs.config import EnvConfig
 from falcon.envs.transforms.stack import RewardConfig
 from falcon.errors import FalconInputError
+from falcon.losses.socialnav_ppo import PPOCoefficients
 
 SCHEMA_NAME = "falcon_train_schema"
 LOGGER_BACKENDS = {"csv": None, "tensorboard": "tensorboard", "wandb": "wandb"}  # backend -> package it needs
@@ -69,11 +70,11 @@ class TrainerConfig:
     max_grad_norm: float = 0.2  # gradient-norm clip
     gamma: float = 0.99  # discount per step
     gae_lambda: float = 0.95  # GAE λ
-    clip_epsilon: float = 0.2  # PPO ratio clip
-    critic_coeff: float = 0.5  # value-loss coefficient
-    entropy_coeff: float = 0.01  # entropy-bonus coefficient
-    beta_main: float = 1.0  # β_main, weight of the PPO loss in L_total
-    normalize_advantage: bool = False  # the release does not normalise advantages
+    clip_epsilon: float = PPOCoefficients.clip_epsilon  # PPO ratio clip
+    critic_coeff: float = PPOCoefficients.critic_coeff  # value-loss coefficient
+    entropy_coeff: float = PPOCoefficients.entropy_coeff  # entropy-bonus coefficient
+    beta_main: float = PPOCoefficients.beta_main  # β_main, weight of the PPO loss in L_total
+    normalize_advantage: bool = PPOCoefficients.normalize_advantage  # the release does not normalise advantages
     checkpoint_every: int = 50  # updates between checkpoints; the envs are reset there (exact resume)
     keep_full_checkpoints: int = 2  # full checkpoints kept, >= 2 (a corrupt newest one falls back to the one before; policy checkpoints are all kept)
     device: str = "cpu"  # torch device of the networks and the update
