@@ -3,7 +3,7 @@
 The authors' users reported RAM growing from 150 to 250 GB a day. This runs
 the real trainer (Falcon config: SPM heads, SocialNav reward, 6 humans,
 B = 16, ``tiny`` at 64² so that many updates, collector restarts and
-checkpoints fit in the time) for 6 minutes (quick: ~1 minute), samples RSS,
+checkpoints fit in the time) for 20 minutes (quick: ~1 minute), samples RSS,
 malloc's bytes in live blocks, the process's CPU time and its minor page
 faults after every update, and reports them after the first update (start,
 the baseline), at the end, the RSS growth rate fitted over the second half,
@@ -32,7 +32,7 @@ import numpy as np
 
 from benchmarks.common import table
 
-FULL_SECONDS, QUICK_SECONDS = 6 * 60, 60
+FULL_SECONDS, QUICK_SECONDS = 20 * 60, 60
 #: (row label, trainer.free_memory_slack_mib, trainer.reuse_freed_memory); the first is the default configuration
 RUNS = (("default: cap 64 MiB, reuse off", 64.0, False), ("cap off, reuse off", None, False),
         ("cap 64 MiB, reuse on", 64.0, True), ("cap off, reuse on", None, True))
