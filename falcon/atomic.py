@@ -34,6 +34,16 @@ def atomic_path(path: str | os.PathLike, suffix: str = ".tmp") -> Iterator[Path]
             os.unlink(tmp)
 
 
+def probe_write(folder: str | os.PathLike) -> None:
+    """Write and remove a small probe file in the existing ``folder``; raises the ``OSError`` when it cannot."""
+    fd, probe = tempfile.mkstemp(dir=folder, prefix=".write-probe.")
+    try:
+        os.write(fd, b"probe")
+    finally:
+        os.close(fd)
+        os.unlink(probe)
+
+
 def write_bytes(path: str | os.PathLike, data: bytes) -> Path:
     """Write ``data`` to ``path`` atomically (flushed to disk before the rename)."""
     with atomic_path(path) as tmp, open(tmp, "wb") as f:

@@ -11,7 +11,7 @@ import torch
 from falcon.cli.eval import EvalCliConfig, env_config, main
 from falcon.envs.make_env import make_env
 from falcon.modules.actor_critic import build_policy
-from falcon.trainer.checkpoint import save_policy_checkpoint
+from falcon.checkpoints import save_policy_checkpoint
 
 TINY = ["env.extra.num_scenes=1", "env.extra.episodes_per_scene=3", "env.resolution=16", "num_envs=2",
         "progress=false"]

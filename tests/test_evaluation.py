@@ -17,7 +17,7 @@ from falcon.evaluation.runner import evaluate
 from falcon.evaluation.summary import format_summary, summarize
 from falcon.modules.actor_critic import build_policy
 from falcon.runfiles import EPISODE_METRICS, read_episodes, read_eval_summary, read_trajectories
-from falcon.trainer.checkpoint import save_policy_checkpoint
+from falcon.checkpoints import save_policy_checkpoint
 
 
 @pytest.fixture(scope="module")

@@ -7,12 +7,11 @@ results are written must give one line too.
 
 from __future__ import annotations
 
-import os
-import tempfile
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
+from falcon.atomic import probe_write
 from falcon.errors import FalconInputError
 
 
@@ -29,12 +28,7 @@ def check_writable(folder: Path, field: str = "out") -> list[Path]:
     except OSError as err:
         raise FalconInputError(f"cannot create the folder ({os_reason(err)})", path=folder, field=field) from None
     try:
-        fd, probe = tempfile.mkstemp(dir=folder, prefix=".write-probe.")
-        try:
-            os.write(fd, b"probe")
-        finally:
-            os.close(fd)
-            os.unlink(probe)
+        probe_write(folder)
     except OSError as err:
         remove_empty(created)
         raise FalconInputError(f"cannot write in the folder ({os_reason(err)})", path=folder, field=field) from None

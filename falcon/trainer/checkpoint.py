@@ -28,9 +28,8 @@ import torch
 from torch import nn
 
 from falcon.atomic import torch_save as atomic_torch_save
-from falcon.checkpoints import (FULL_FORMAT, load_policy_checkpoint, load_state_dict_exactly, policy_payload,
-                                read_checkpoint)
-from falcon.checkpoints import save_policy_checkpoint  # noqa: F401 (still importable from here, as before the move)
+from falcon.checkpoints import (FULL_FORMAT, first_mismatch, load_policy_checkpoint, load_state_dict_exactly,
+                                policy_payload, read_checkpoint)
 from falcon.errors import FalconInputError
 
 log = logging.getLogger(__name__)
@@ -53,11 +52,11 @@ def init_policy_from(net, path: str | os.PathLike, reset_critic: bool = True) ->
     """
     source = load_policy_checkpoint(path)["network"]
     target = net.state_dict()
-    for name, tensor in source.items():
-        if name in target and tuple(target[name].shape) != tuple(tensor.shape):
-            raise FalconInputError(f"tensor {name!r} is {tuple(tensor.shape)} in the checkpoint but "
-                                   f"{tuple(target[name].shape)} in this network (init_from needs a policy of the "
-                                   "same model and env.resolution)", path=path, field="init_from")
+    shared = {name: tensor for name, tensor in source.items() if name in target}
+    problem = first_mismatch({name: target[name] for name in shared}, shared)
+    if problem is not None:
+        raise FalconInputError(f"{problem} (init_from needs a policy of the same model and env.resolution)",
+                               path=path, field="init_from")
     loaded, skipped = [], {}
     state = {}
     for name, tensor in source.items():

@@ -14,11 +14,11 @@ from __future__ import annotations
 
 import errno
 import os
-import tempfile
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
+from falcon.atomic import probe_write
 from falcon.errors import FalconInputError
 
 #: errno values of writes that fail for the file system's sake (not the program's)
@@ -41,9 +41,7 @@ def check_writable(run_dir: str | os.PathLike) -> None:
             continue  # created on the first checkpoint, in a folder just shown writable
         try:
             folder.mkdir(parents=True, exist_ok=True)
-            fd, probe = tempfile.mkstemp(dir=folder, prefix=".write-check.")
-            os.close(fd)
-            os.unlink(probe)
+            probe_write(folder)
         except OSError as err:
             raise FalconInputError(f"the run folder cannot be written ({err.strerror or err}); free space, fix its "
                                    "permissions or choose another hydra.run.dir", path=folder) from None
