@@ -22,7 +22,6 @@ from pathlib import Path
 
 log = logging.getLogger(__name__)
 
-CONF_PACKAGE = "falcon.conf"  # the shipped configs (conf/ installed as a package)
 SAVED_CONFIG = Path(".hydra") / "config.yaml"  # where Hydra saves a run's composed config in its run dir
 
 
@@ -49,7 +48,9 @@ def shipped_labels() -> dict[str, RowLabel]:
     """``{experiment name: row}`` of every shipped experiment that declares a label."""
     from omegaconf import OmegaConf
 
-    root = Path(str(files(CONF_PACKAGE))) / "experiment"
+    import falcon.conf  # the shipped configs (conf/ installed as a package)
+
+    root = Path(str(files(falcon.conf))) / "experiment"
     out = {}
     for path in sorted(root.rglob("*.yaml")):
         conf = OmegaConf.load(path)
