@@ -45,7 +45,7 @@ from benchmarks.common import table
 from falcon import keys
 from falcon.modules.actor_critic import build_policy
 from falcon.modules.aux_heads import SPM_HEADS, build_aux_heads
-from falcon.modules.sequence_head import set_length_grouping
+from falcon.modules.sequence_head import set_head_speed_paths, set_length_grouping
 from falcon.modules.visual_encoder import set_encoder_precision, set_encoder_speed_paths
 
 VARIANT, SIZE = "falcon_mini", 64
@@ -114,6 +114,7 @@ def _aux_rows(pairs: int) -> list[list[str]]:
     torch.manual_seed(0)
     hidden = build_policy(_obs_spec(SIZE), Categorical(4), VARIANT).variant.hidden_size
     heads = build_aux_heads(SPM_HEADS, hidden, max_humans=M, horizon=5)
+    set_head_speed_paths(heads, packed_episodes=False)  # grouping is a path of the padded segments
     b, t = AUX_SHAPE
     rows = []
     for label, p_start in EPISODES:

@@ -142,13 +142,11 @@ def test_episode_reward_totals_survive_partial_resets(tiny_world, tiny_data_dir)
         running[done[:, t]] = 0.0
 
 
-def test_geodesic_fields_evicted_from_the_pool_are_recomputed(tiny_world, tiny_data_dir, monkeypatch):
-    from falcon.sim import simulator
-
-    monkeypatch.setattr(simulator, "_FIELD_CACHE_SIZE", 1)  # 3 pool rows for 2 envs and 8 episodes
-    env = make_base_env(tiny_config(tiny_data_dir, num_envs=2), world=tiny_world, seed=0)
+def test_geodesic_fields_evicted_from_the_pool_are_recomputed(tiny_world, tiny_data_dir):
+    # no room for the fields: the pool keeps B + 1 = 3 rows for 2 envs and 8 episodes, an LRU filled when drawn
+    env = make_base_env(tiny_config(tiny_data_dir, num_envs=2, episode_cache_mib=0), world=tiny_world, seed=0)
     sim = env.sim
-    assert len(sim._field_pool) == 3
+    assert not sim.episode_cache.all_fit and len(sim.episode_cache.pool) == 3
     gen = np.random.default_rng(0)
     seen = set()
     for _ in range(12):

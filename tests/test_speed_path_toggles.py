@@ -24,6 +24,7 @@ def _lstm_lengths(head: EpisodeSequenceHead, x, is_init) -> tuple[torch.Tensor, 
 def test_length_grouping_off_pads_every_segment_to_the_longest_and_computes_the_same():
     torch.manual_seed(0)
     head = EpisodeSequenceHead(6, 3, hidden_size=8, num_heads=2)
+    head.packed_episodes = False  # the padded-segment path, where length grouping applies
     x = torch.randn(3, 20, 6, requires_grad=True)
     is_init = torch.zeros(3, 20, dtype=torch.bool)
     is_init[0, [3, 5, 6, 7, 12]] = True  # segments of 3, 2, 1, 1, 5, 8 steps beside two whole rows of 20

@@ -229,13 +229,15 @@ def test_sequence_head_length_groups_equal_one_padded_batch(bidirectional):
     torch.manual_seed(1)
     head = EpisodeSequenceHead(5, 3, hidden_size=8, lstm_layers=2 if bidirectional else 1,
                                bidirectional=bidirectional, num_heads=2)
+    head.packed_episodes = False  # the padded-segment path, where length grouping applies
     x = torch.randn(4, 30, 5, requires_grad=True)
     is_init = torch.rand(4, 30) < 0.3
     is_init[0, 1:] = False  # one 30-step episode beside many short ones
     seg = EpisodeSegments.from_is_init(is_init)
     assert len(seg.by_length()) > 2
     got = head(x, is_init)
-    ref = head._segments(seg.pad(x), seg).reshape(4, 30, 3)  # one group, padded to the longest segment
+    head.group_by_length = False
+    ref = head(x, is_init)  # one group, padded to the longest segment
     torch.testing.assert_close(got, ref, atol=1e-6, rtol=1e-5)
     w = torch.randn_like(got)
     g_got = torch.autograd.grad((got * w).sum(), [x, head.lstm.weight_ih_l0])

@@ -1,4 +1,4 @@
-"""Cut ``(B, T)`` sequences into episode segments and back, without Python loops.
+"""Cut ``(B, T)`` sequences into episode segments (or lay a row's episodes back to back) and back, without Python loops.
 
 A row of a training minibatch is one environment's rollout; ``is_init`` marks
 the first step of every episode inside it (the row's first step starts a
@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import torch
 
-__all__ = ["EpisodeSegments"]
+__all__ = ["EpisodeRows", "EpisodeSegments"]
 
 
 @dataclass
@@ -109,3 +109,65 @@ class EpisodeSegments:
         """``(N, L)`` bool, True on real steps, False on padding."""
         steps = torch.arange(self.max_length, device=self.segment.device)
         return steps[None, :] < self.lengths.to(self.segment.device)[:, None]
+
+
+@dataclass
+class EpisodeRows:
+    """Each row's episodes back to back, one reset step before every episode but the row's first.
+
+    The layout of the auxiliary heads' packed LSTM path (``aux.packed_episodes``):
+    one ``(B, L)`` LSTM call per layer instead of one per segment group. The
+    packed input carries one more feature, 1.0 on reset steps (and on the
+    padding after a row's end) and 0.0 on real steps; the LSTM's weight on it
+    closes the input and forget gates, so a reset step leaves the state at
+    exactly zero, in either time direction, and the next episode starts from
+    a zero state as if it ran alone (``falcon/modules/sequence_head.py``).
+
+    Attributes:
+        index: ``(B, T)`` int64, where each step sits in its packed row (its step plus the resets before it).
+        episode: ``(B, T)`` int64, the episode of each step within its row (0, 1, ...).
+        reset: ``(B, L)`` bool, True on reset steps and end padding.
+        length: L, the longest packed row (``T`` + its resets).
+
+    >>> import torch
+    >>> rows = EpisodeRows.from_is_init(torch.tensor([[True, False, True], [False, False, False]]))
+    >>> rows.index.tolist(), rows.episode.tolist(), rows.length
+    ([[0, 1, 3], [0, 1, 2]], [[0, 0, 1], [0, 0, 0]], 4)
+    >>> rows.pack(torch.ones(2, 3, 1))[..., -1].tolist()  # the reset feature
+    [[0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]]
+    """
+
+    index: torch.Tensor
+    episode: torch.Tensor
+    reset: torch.Tensor
+    length: int
+
+    @classmethod
+    def from_is_init(cls, is_init: torch.Tensor) -> EpisodeRows:
+        """The packed rows of a ``(B, T)`` (or ``(B, T, 1)``) boolean episode-start mask."""
+        if is_init.dim() == 3:
+            is_init = is_init.squeeze(-1)
+        if is_init.dim() != 2:
+            raise ValueError(f"is_init must be (B, T) or (B, T, 1), got shape {tuple(is_init.shape)}")
+        starts = is_init.bool().clone()
+        starts[:, 0] = True
+        episode = starts.long().cumsum(dim=1) - 1
+        index = torch.arange(starts.shape[1], device=starts.device) + episode
+        length = int(index[:, -1].max()) + 1
+        reset = torch.ones(starts.shape[0], length, dtype=torch.bool, device=starts.device)
+        reset[cls._rows(index), index] = False
+        return cls(index, episode, reset, length)
+
+    @staticmethod
+    def _rows(index: torch.Tensor) -> torch.Tensor:
+        return torch.arange(index.shape[0], device=index.device)[:, None].expand_as(index)
+
+    def pack(self, x: torch.Tensor) -> torch.Tensor:
+        """``(B, T, F)`` -> ``(B, L, F + 1)``: steps at their packed places, zeros elsewhere, the reset feature last."""
+        out = x.new_zeros(self.reset.shape[0], self.length, x.shape[-1])
+        out = out.index_put((self._rows(self.index), self.index), x)
+        return torch.cat([out, self.reset.unsqueeze(-1).to(x.dtype)], dim=-1)
+
+    def unpack(self, y: torch.Tensor) -> torch.Tensor:
+        """``(B, L, *F)`` -> ``(B, T, *F)``, the real steps back in place."""
+        return y[self._rows(self.index), self.index]

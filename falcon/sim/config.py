@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from falcon.errors import FalconInputError
 
 EPISODE_ORDERS = ("random", "sequential")
-RENDERER_BACKENDS = ("embree", "gl")
+RENDERER_BACKENDS = ("auto", "embree", "gl")
 
 
 def invalid(key: str, value: object, accepted: str) -> FalconInputError:
@@ -40,7 +40,9 @@ class SimConfig:
     psc_distance: float = 1.0  # metres, PSC counts steps with every human at least this far
     renderer_threads: int | None = None  # ray-casting threads (None: all cores; collection workers: their share)
     render_terminal: bool = False  # render the last frame of terminated episodes too (no policy or value reads it)
-    renderer_backend: str = "embree"  # depth renderer: embree (pip-only ray casting) | gl (moderngl + EGL rasterisation, faster)
+    renderer_backend: str = "auto"  # depth renderer: auto (gl if an EGL context opens, else embree) | embree (pip-only ray casting) | gl (moderngl + EGL, faster)
+
+    episode_cache_mib: float = 1024.0  # MiB for the episodes' goal fields, computed once at start when all fit (else an LRU)
 
     def validate(self) -> SimConfig:
         bad = invalid
@@ -48,6 +50,13 @@ class SimConfig:
             raise bad("episode_order", self.episode_order, " | ".join(EPISODE_ORDERS))
         if self.renderer_backend not in RENDERER_BACKENDS:
             raise bad("renderer_backend", self.renderer_backend, " | ".join(RENDERER_BACKENDS))
+        if self.renderer_backend == "gl":  # fail here, not in a collection worker: probed once per process
+            from falcon.sim.camera.depth_gl import GL_NEEDS, gl_probe
+
+            usable, why = gl_probe()
+            if not usable:
+                raise bad("renderer_backend", "gl", f"auto (gl where it runs, else embree) | embree | gl once "
+                          f"{GL_NEEDS} are installed; gl cannot run here: {why}")
         if not isinstance(self.num_envs, int) or self.num_envs < 1:
             raise bad("num_envs", self.num_envs, "an integer >= 1")
         if not isinstance(self.resolution, int) or not 8 <= self.resolution <= 1024:
@@ -64,4 +73,7 @@ class SimConfig:
             raise bad("future_horizon", self.future_horizon, "an integer >= 1")
         if not self.psc_distance > 0:
             raise bad("psc_distance", self.psc_distance, "metres > 0")
+        if isinstance(self.episode_cache_mib, bool) or not (isinstance(self.episode_cache_mib, (int, float))
+                                                              and self.episode_cache_mib >= 0):
+            raise bad("episode_cache_mib", self.episode_cache_mib, "MiB >= 0")
         return self

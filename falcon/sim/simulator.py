@@ -10,7 +10,6 @@ torch; :class:`falcon.envs.socialnav_env.SocialNavEnv` wraps it for TorchRL and
 from __future__ import annotations
 
 import logging
-from collections import OrderedDict
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -22,10 +21,10 @@ from falcon.sim.metrics import EpisodeMetricsAccumulator, MetricsConfig
 from falcon.sim.robot import STOP, RobotConfig, RobotMotion, human_collisions
 from falcon.errors import FalconInputError
 from falcon.sim.config import SimConfig
+from falcon.sim.episode_cache import EpisodeCache
+from falcon.sim.jit_cache import announce_kernel_compilation
 
 log = logging.getLogger(__name__)
-
-_FIELD_CACHE_SIZE = 256  # geodesic fields kept per simulator (one per episode goal)
 
 
 @dataclass
@@ -68,6 +67,7 @@ class SocialNavSimulator:
         b, m = cfg.num_envs, cfg.max_humans
         self.num_envs, self.max_humans, self.horizon = b, m, cfg.future_horizon
         self.rng = np.random.default_rng(seed)
+        announce_kernel_compilation()  # a cold numba cache's compile (here and at the first step) says so
         self.motion = RobotMotion(world.navgrids, self.robot_cfg)
         self.crowd = Crowd(b, m, crowd or CrowdConfig(dt=cfg.dt, avoid_robot=cfg.humans_avoid_robot))
         self.renderer = DepthRenderer([s.mesh for s in world.scenes], resolution=cfg.resolution,
@@ -77,17 +77,8 @@ class SocialNavSimulator:
             collision_distance=self.robot_cfg.radius + self.crowd.cfg.human_radius,
             robot_speed=self.robot_cfg.speed, dt=cfg.dt))
         self._floor_z = np.array([g.floor_z for g in world.navgrids])
-        # Geodesic fields, one per episode goal, live in the rows of one pool (an LRU cache of
-        # episodes -> rows): a step reads all B distances with one fancy index, and a reset
-        # only points a sub-environment at its episode's row. np.empty reserves the pool;
-        # only the cells fields are written to take memory.
-        shapes = np.array([g.navigable.shape for g in world.navgrids], dtype=np.int64).reshape(-1, 2)
-        self._grid_ny, self._grid_nx = shapes[:, 0], shapes[:, 1]
-        self._grid_origin = np.stack([np.asarray(g.origin, dtype=np.float64) for g in world.navgrids])
-        self._grid_cell = np.array([g.cell for g in world.navgrids], dtype=np.float64)
-        rows = min(len(world.episodes), max(_FIELD_CACHE_SIZE, b + 1))  # > B: a free row always exists
-        self._field_pool = np.empty((rows, int((shapes[:, 0] * shapes[:, 1]).max())))
-        self._field_rows: OrderedDict[int, int] = OrderedDict()  # episode index -> pool row, LRU order
+        self.episode_cache = EpisodeCache(world, b, cfg.episode_cache_mib)
+        self.episode_cache.prepare(self.crowd, cfg.humans, m)
         self._env_row = np.full(b, -1, dtype=np.int64)  # pool row of each sub-environment's episode
         self._next_episode = 0
         # per-sub-environment state
@@ -121,33 +112,9 @@ class SocialNavSimulator:
             return idx
         return self.rng.integers(0, total, size=n)
 
-    def _field_row(self, episode: int) -> int:
-        """Pool row holding the geodesic field of ``episode``'s goal (computed on first use)."""
-        row = self._field_rows.get(episode)
-        if row is not None:
-            self._field_rows.move_to_end(episode)
-            return row
-        if len(self._field_rows) < len(self._field_pool):
-            row = len(self._field_rows)
-        else:  # evict the least recently used field that no sub-environment is running
-            busy = set(self._env_row.tolist())
-            victim = next(ep for ep, r in self._field_rows.items() if r not in busy)
-            row = self._field_rows.pop(victim)
-        grid = self.world.navgrids[self.world.episode_scene[episode]]
-        field = grid.geodesic_field(self.world.episodes[episode].goal)
-        self._field_pool[row, : field.size] = field.ravel()
-        self._field_rows[episode] = row
-        return row
-
     def _geodesic_now(self, envs: np.ndarray) -> np.ndarray:
-        """(len(envs),) geodesic distance (m) of each robot to its goal; inf off the grid (NavGrid's cell rule)."""
-        s = self.scene_index[envs]
-        nx, ny = self._grid_nx[s], self._grid_ny[s]
-        cell = np.floor((self.pose[envs, :2] - self._grid_origin[s]) / self._grid_cell[s, None]).astype(np.int64)
-        ix, iy = cell[:, 0], cell[:, 1]
-        inside = (ix >= 0) & (iy >= 0) & (ix < nx) & (iy < ny)
-        flat = np.where(inside, iy * nx + ix, 0)
-        return np.where(inside, self._field_pool[self._env_row[envs], flat], np.inf)
+        """(len(envs),) geodesic distance (m) of each robot to its goal; inf off the grid."""
+        return self.episode_cache.geodesic(self._env_row[envs], self.scene_index[envs], self.pose[envs, :2])
 
     # --- reset / step ----------------------------------------------------------------
     def reset(self, mask: np.ndarray | None = None) -> None:
@@ -172,7 +139,7 @@ class SocialNavSimulator:
         self.truncated[envs] = False
         self.geodesic_delta[envs] = 0.0
         for i, episode in zip(envs.tolist(), picked.tolist()):
-            self._env_row[i] = self._field_row(episode)
+            self._env_row[i] = self.episode_cache.row(episode, self._env_row)
         self.geodesic[envs] = self._geodesic_now(envs)
         if self.cfg.humans:
             waypoints = [e.human_waypoints[: self.max_humans] for e in eps]

@@ -108,7 +108,7 @@ def build_training(cfg: TrainConfig, env_factory: EnvFactory | None = None) -> T
     """Builds env, networks, aux heads, loss and optimizer (the config is assumed validated)."""
     from falcon.losses.socialnav_ppo import SocialNavLoss
     from falcon.modules.actor_critic import build_policy
-    from falcon.modules.sequence_head import set_length_grouping
+    from falcon.modules.sequence_head import set_head_speed_paths
     from falcon.modules.visual_encoder import set_encoder_precision, set_encoder_speed_paths
 
     device = torch.device(cfg.trainer.device)
@@ -121,7 +121,8 @@ def build_training(cfg: TrainConfig, env_factory: EnvFactory | None = None) -> T
     log.info("policy %s: %.2f M parameters", net.variant.name, sum(p.numel() for p in net.parameters()) / 1e6)
     aux_heads, aux = build_aux(cfg, env, net.variant.hidden_size)
     aux_heads.to(device)
-    set_length_grouping(aux_heads, cfg.aux.group_by_length)
+    set_head_speed_paths(aux_heads, packed_episodes=cfg.aux.packed_episodes, group_by_length=cfg.aux.group_by_length,
+                         fused_attention=cfg.aux.fused_attention)
     t = cfg.trainer
     loss = SocialNavLoss(net.trunk, net.actor_head_probabilistic, net.critic_head, aux=aux, beta_main=t.beta_main,
                          beta_aux=cfg.aux.beta_aux, clip_epsilon=t.clip_epsilon, critic_coeff=t.critic_coeff,

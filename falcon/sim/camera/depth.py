@@ -25,6 +25,8 @@ How it is fast on a CPU (see ``benchmarks/bench_depth.py``):
 ``backend="gl"`` swaps the embree ray casting for OpenGL rasterisation of the
 static scene (:mod:`falcon.sim.camera.depth_gl`, moderngl + EGL, optional); the humans
 are composited by the same kernel, and a test checks the two images agree.
+``backend="auto"`` (the env's default) takes gl where moderngl opens an EGL context
+and embree elsewhere, probed and logged once per process (:func:`auto_backend`).
 
 Embree's non-robust traversal is the default (``robust=False``): on four furnished
 rooms x 100 random views at 128² it differed from the robust mode in 2 of 6.5
@@ -33,6 +35,7 @@ million pixels (rays grazing a shared edge) and is ~1.4x faster.
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 import os
@@ -45,12 +48,13 @@ from embreex import mesh_construction, rtcore, rtcore_scene
 
 from falcon.sim.camera.camera_rays import fill_rays, pixel_coefficients
 from falcon.sim.camera.cylinders import composite_rows, cylinder_columns
+from falcon.sim.camera.depth_gl import gl_probe
+from falcon.sim.config import RENDERER_BACKENDS as BACKENDS
 from falcon.errors import FalconInputError
 
 log = logging.getLogger(__name__)
 
 _WHERE = "DepthRenderer"
-BACKENDS = ("embree", "gl")
 
 
 def available_cores() -> int:
@@ -59,6 +63,18 @@ def available_cores() -> int:
         return len(os.sched_getaffinity(0))
     except AttributeError:  # not Linux
         return os.cpu_count() or 1
+
+
+@functools.cache
+def auto_backend() -> str:
+    """The backend ``"auto"`` stands for in this process: gl when an EGL context opens, else embree.
+
+    Probed once per process and logged once, at INFO, with the reason; never raises.
+    """
+    usable, why = gl_probe()
+    chosen = "gl" if usable else "embree"
+    log.info("depth renderer: %s (%s)", chosen, why)
+    return chosen
 
 
 class DepthRenderer:
@@ -75,9 +91,11 @@ class DepthRenderer:
         human_height: metres, height of that cylinder above the floor.
         num_threads: ray-casting threads (None: every core this process may use; embree backend).
         robust: embree's robust traversal (slower; removes rare single-pixel cracks on edges).
-        backend: ``"embree"`` (ray casting, pip-only, the default) or ``"gl"`` (OpenGL
+        backend: ``"embree"`` (ray casting, pip-only, the default), ``"gl"`` (OpenGL
             rasterisation through EGL, :mod:`falcon.sim.camera.depth_gl`; needs moderngl and an EGL
-            driver, checked here). Both composite the humans with the same exact kernel.
+            driver, checked here) or ``"auto"`` (gl where it runs, else embree: :func:`auto_backend`;
+            chosen again in each process it is unpickled in). Both composite the humans with the
+            same exact kernel.
 
     ``render`` is not re-entrant: one call at a time per renderer (its buffers are reused).
 
@@ -106,7 +124,8 @@ class DepthRenderer:
         if backend not in BACKENDS:
             raise FalconInputError(f"invalid value {backend!r}; accepted: {' | '.join(BACKENDS)}", path=_WHERE,
                                    field="backend")
-        self.backend = backend
+        self.requested_backend = backend
+        self.backend = auto_backend() if backend == "auto" else backend
         self.resolution = int(resolution)
         self.hfov_deg = float(hfov_deg)
         self.camera_height = float(camera_height)
@@ -184,6 +203,8 @@ class DepthRenderer:
 
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
+        if self.requested_backend == "auto":  # another process may lack EGL (a Ray worker on another machine)
+            self.backend = auto_backend()
         self._setup()
 
     # -- rendering --------------------------------------------------------------------

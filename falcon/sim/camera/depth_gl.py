@@ -12,11 +12,13 @@ path (:mod:`falcon.sim.camera.cylinders`), so they agree bit for bit.
 Needs ``pip install moderngl`` and an EGL driver (Debian: ``libegl1
 libegl-mesa0 libgl1-mesa-dri``; Mesa's llvmpipe runs it on the CPU, a GPU
 driver runs the same code on the GPU). :func:`open_gl_context` says clearly
-what is missing.
+what is missing; :func:`gl_probe` tells ``backend="auto"`` whether GL runs here,
+once per process.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -47,34 +49,49 @@ void main() {
 }
 """
 
-_INSTALL_HINT = (
-    "accepted: backend='embree' (no extra packages), or install the GL backend's needs: "
-    "`pip install moderngl` and an EGL driver (Debian/Ubuntu: apt-get install libegl1 libegl-mesa0 libgl1-mesa-dri)"
-)
+#: what the GL backend needs installed, for the errors that name it
+GL_NEEDS = "`pip install moderngl` and an EGL driver (Debian/Ubuntu: apt-get install libegl1 libegl-mesa0 libgl1-mesa-dri)"
+_INSTALL_HINT = ("accepted: backend='embree' (no extra packages) or 'auto' (gl where it runs, else embree), "
+                 f"or install the GL backend's needs: {GL_NEEDS}")
+
+
+def _try_gl_context():
+    """``(context, None)``, or ``(None, why)`` with a short reason (the missing package or EGL's error)."""
+    try:
+        import moderngl
+    except ImportError as err:
+        return None, f"no moderngl: {err}"
+    try:
+        return moderngl.create_standalone_context(backend="egl", require=330), None
+    except Exception as err:  # moderngl/glcontext raise plain Exceptions for a missing libEGL or driver
+        return None, f"no EGL context: {err}"
 
 
 def open_gl_context():
     """A headless moderngl context on EGL, or one FalconInputError saying what is missing."""
-    try:
-        import moderngl
-    except ImportError as err:
-        raise FalconInputError(f"backend 'gl' needs the moderngl package ({err}); {_INSTALL_HINT}",
-                               path="DepthRenderer", field="backend") from None
-    try:
-        return moderngl.create_standalone_context(backend="egl", require=330)
-    except Exception as err:  # moderngl/glcontext raise plain Exceptions for a missing libEGL or driver
-        raise FalconInputError(f"backend 'gl' could not open an EGL OpenGL 3.3 context ({err}); {_INSTALL_HINT}",
-                               path="DepthRenderer", field="backend") from None
+    ctx, why = _try_gl_context()
+    if ctx is None:
+        raise FalconInputError(f"backend 'gl' cannot run here ({why}); {_INSTALL_HINT}",
+                               path="DepthRenderer", field="backend")
+    return ctx
+
+
+@functools.cache
+def gl_probe() -> tuple[bool, str]:
+    """``(usable, why)`` for the GL backend in this process, probed once (an EGL context costs ~80 ms)."""
+    ctx, why = _try_gl_context()
+    if ctx is None:
+        return False, why
+    import moderngl  # importable: the context opened
+
+    renderer = ctx.info.get("GL_RENDERER", "unknown GL renderer")
+    ctx.release()
+    return True, f"moderngl {moderngl.__version__}, EGL, {renderer}"
 
 
 def gl_available() -> bool:
-    """Whether the GL backend can run here (moderngl importable and an EGL context opens)."""
-    try:
-        ctx = open_gl_context()
-    except FalconInputError:
-        return False
-    ctx.release()
-    return True
+    """Whether the GL backend can run here (moderngl importable and an EGL context opens; cached)."""
+    return gl_probe()[0]
 
 
 class GLDepthRasteriser:

@@ -53,7 +53,7 @@ class CrowdConfig:
     max_speed_factor: float = 1.0  # ORCA max speed = factor x the human's walking speed
     orca: OrcaParams = field(default_factory=OrcaParams)  # neighbours and horizons (time_step = dt of step())
     parallel: bool = False  # numba threads over sub-environments (measured slower on 2 shared cores)
-    path_cache_size: int = 4096  # planned legs kept (episodes repeat, planning costs ~20 ms a leg)
+    path_cache_size: int | None = None  # planned legs kept (LRU); None: every leg planned is kept (episodes repeat)
 
     def __post_init__(self):
         for name in ("dt", "human_radius", "robot_radius", "waypoint_radius", "goal_radius", "max_speed_factor"):
@@ -332,6 +332,11 @@ class Crowd:
             hit = self._human_grids[id(grid)] = (grid, human)
         return hit[1]
 
+    def preplan(self, grid, waypoints) -> None:
+        """Plans (and keeps) the legs of humans ``waypoints`` ``(n, 3, 2)`` on ``grid`` ahead of the reset that needs them."""
+        for wps in np.asarray(waypoints, dtype=np.float64).reshape(-1, 3, 2):
+            self._plan(grid, wps)
+
     def _plan(self, grid, wps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Waypoints after the start to goal 1, and after goal 1 to goal 2 (each ends on its goal).
 
@@ -346,7 +351,7 @@ class Crowd:
             if leg is None:
                 leg = self._plan_leg(grid, a, b)
                 self._legs[key] = leg
-                if len(self._legs) > self.cfg.path_cache_size:
+                if self.cfg.path_cache_size is not None and len(self._legs) > self.cfg.path_cache_size:
                     self._legs.popitem(last=False)
             else:
                 self._legs.move_to_end(key)

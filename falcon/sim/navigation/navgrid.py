@@ -26,7 +26,9 @@ from dataclasses import dataclass, field
 import numpy as np
 import skfmm
 from scipy import ndimage
-from skimage.graph import MCP_Geometric
+
+from falcon.sim.jit_cache import announce_kernel_compilation
+from falcon.sim.navigation import grid_paths
 
 log = logging.getLogger(__name__)
 
@@ -50,6 +52,7 @@ class NavGrid:
     islands: np.ndarray  # (ny, nx) int32 label of navigable islands, 0 = not navigable
     island_areas: np.ndarray  # (n_islands + 1,) m², index 0 unused (0.0)
     clearance: np.ndarray = field(repr=False)  # (ny, nx) float64 metres from cell centre to nearest non-free cell
+    _scratch: tuple | None = field(default=None, init=False, repr=False, compare=False)  # A* cost and parent arrays
 
     @classmethod
     def from_free_mask(
@@ -172,58 +175,30 @@ class NavGrid:
     def shortest_path(self, start_xy, goal_xy) -> np.ndarray:
         """``(K, 2)`` world waypoints ``start ... goal`` of a shortest navigable path.
 
-        An 8-connected least-cost cell path (``skimage.graph.MCP_Geometric``,
-        diagonal steps past a blocked corner go round it) is string-pulled: a waypoint is dropped whenever the straight segment that
-        replaces it crosses only navigable cells. Every waypoint and every
+        An 8-connected A* cell path over the start's island (a diagonal step
+        only where both cells beside it are free, so it never cuts a blocked
+        corner) is string-pulled: a waypoint is dropped whenever the straight
+        segment that replaces it crosses only navigable cells. Both run compiled
+        (:mod:`~falcon.sim.navigation.grid_paths`). Every waypoint and every
         segment between consecutive waypoints lies on navigable cells. Returns an
         empty ``(0, 2)`` array when start and goal are not both navigable on the
         same island (unreachable).
         """
+        announce_kernel_compilation()  # (a cold numba cache compiles the planner here: say so)
         start_xy = np.asarray(start_xy, dtype=np.float64).reshape(2)
         goal_xy = np.asarray(goal_xy, dtype=np.float64).reshape(2)
         isl = self.island_of(np.stack([start_xy, goal_xy]))
         if isl[0] == 0 or isl[0] != isl[1]:
             return np.zeros((0, 2))
-        s_cell = tuple(int(v) for v in self.world_to_cell(start_xy))
-        g_cell = tuple(int(v) for v in self.world_to_cell(goal_xy))
-        if s_cell == g_cell:
+        (sy, sx), (gy, gx) = self.world_to_cell(start_xy).tolist(), self.world_to_cell(goal_xy).tolist()
+        if (sy, sx) == (gy, gx):
             return np.stack([start_xy, goal_xy])
-        costs = np.where(self.islands == isl[0], 1.0, np.inf)
-        cells = self._round_corners(self._cell_path(costs, s_cell, g_cell, True), costs)
-        if cells is None:  # a diagonal squeezed between two blocked cells: stay 4-connected
-            cells = self._cell_path(costs, s_cell, g_cell, False)
+        if self._scratch is None:  # (one pair per grid, handed back reset by every search)
+            self._scratch = (np.full(self.islands.size, np.inf), np.full(self.islands.size, -1, np.int64))
+        cells = grid_paths.astar_cells(self.islands, int(isl[0]), sy, sx, gy, gx, *self._scratch)
         points = self.cell_to_world(cells.astype(np.float64))
         points[0], points[-1] = start_xy, goal_xy
-        return self._string_pull(points)
-
-    @staticmethod
-    def _cell_path(costs: np.ndarray, s_cell, g_cell, diagonal: bool) -> np.ndarray:
-        mcp = MCP_Geometric(costs, fully_connected=diagonal)
-        mcp.find_costs([s_cell], [g_cell])
-        return np.asarray(mcp.traceback(g_cell))
-
-    @staticmethod
-    def _round_corners(cells: np.ndarray, costs: np.ndarray) -> np.ndarray | None:
-        """Insert the free orthogonal cell of each diagonal step that cuts a blocked corner.
-
-        ``None`` when a diagonal step has both orthogonal cells blocked (it only touches a vertex).
-        """
-        step = np.diff(cells, axis=0)
-        diag = np.flatnonzero((step[:, 0] != 0) & (step[:, 1] != 0))
-        if len(diag) == 0:
-            return cells
-        a = cells[diag]
-        via_x = np.stack([a[:, 0], a[:, 1] + step[diag, 1]], axis=1)  # (y, x + dx)
-        via_y = np.stack([a[:, 0] + step[diag, 0], a[:, 1]], axis=1)  # (y + dy, x)
-        ok_x = np.isfinite(costs[via_x[:, 0], via_x[:, 1]])
-        ok_y = np.isfinite(costs[via_y[:, 0], via_y[:, 1]])
-        if np.any(~ok_x & ~ok_y):
-            return None
-        cut = ~(ok_x & ok_y)
-        if not cut.any():
-            return cells
-        via = np.where(ok_x[cut, None], via_x[cut], via_y[cut])
-        return np.insert(cells, diag[cut] + 1, via, axis=0)
+        return grid_paths.string_pull(points, self.navigable, float(self.origin[0]), float(self.origin[1]), self.cell)
 
     def path_length(self, path: np.ndarray) -> float:
         """Length (m) of a polyline ``(K, 2)``; ``inf`` for an empty (unreachable) path."""
@@ -238,39 +213,10 @@ class NavGrid:
         Exact cell traversal: the segment is cut where it crosses grid lines and
         the cell holding each piece's midpoint is tested.
         """
-        a = (np.asarray(a, dtype=np.float64) - self.origin) / self.cell
-        b = (np.asarray(b, dtype=np.float64) - self.origin) / self.cell
-        d = b - a
-        ts = [np.array([0.0, 1.0])]
-        for k in range(2):
-            if abs(d[k]) > 1e-12:
-                lo, hi = sorted((a[k], b[k]))
-                lines = np.arange(np.ceil(lo), np.floor(hi) + 1)
-                ts.append((lines - a[k]) / d[k])
-        t = np.unique(np.clip(np.concatenate(ts), 0.0, 1.0))
-        mids = (t[:-1] + t[1:]) / 2 if len(t) > 1 else t
-        pts = a + mids[:, None] * d
-        ix = np.floor(pts[:, 0]).astype(np.int64)
-        iy = np.floor(pts[:, 1]).astype(np.int64)
-        ny, nx = self.shape
-        if ix.min() < 0 or iy.min() < 0 or ix.max() >= nx or iy.max() >= ny:
-            return False
-        return bool(self.navigable[iy, ix].all())
-
-    def _string_pull(self, points: np.ndarray) -> np.ndarray:
-        """Greedy line-of-sight smoothing of a navigable polyline (keeps its ends)."""
-        out = [points[0]]
-        anchor = 0
-        j = 1
-        while j < len(points):
-            # Edge-neighbouring cells of the traced path always connect; further ones need sight.
-            if j == anchor + 1 or self.segment_is_navigable(points[anchor], points[j]):
-                j += 1
-                continue
-            anchor = j - 1
-            out.append(points[anchor])
-        out.append(points[-1])
-        return np.asarray(out)
+        a = np.asarray(a, dtype=np.float64).reshape(2)
+        b = np.asarray(b, dtype=np.float64).reshape(2)
+        return bool(grid_paths.segment_clear(self.navigable, float(self.origin[0]), float(self.origin[1]), self.cell,
+                                             a[0], a[1], b[0], b[1]))
 
     # --- sampling ------------------------------------------------------------------
     def sample_navigable(self, rng: np.random.Generator, n: int, clearance: float = 0.0, island: int | None = None) -> np.ndarray:
