@@ -1,97 +1,87 @@
-"""End-to-end PPO training throughput (frames/s) and where the time goes.
+"""End-to-end PPO training throughput as users run it, episode resets included.
 
-The Falcon configuration (SPM heads, SocialNav reward) on the real env with
-B = 16 sub-envs and 6 humans per episode, for ``tiny`` and ``falcon_mini`` at
-64² and 128² and ``falcon`` at 128². Each update is timed in four parts:
-env stepping, the policy forward during collection, GAE and the PPO update
-(2 epochs x 2 minibatches of whole sequences). The baseline measured in the
-same run is the env alone stepped with random actions: the ceiling that
-training could reach if learning were free. Target (issue 6): ``falcon_mini``
-at 64² >= 300 frames/s on this machine.
+Each case is the Falcon config (``experiment=ablation/falcon``: SocialNav
+reward, the three SPM heads) on the ``social-proc-home`` train split as
+shipped (8 scenes, 400 episodes, up to 6 humans each), B = 16, composed by
+Hydra from the same overrides a user types, and runs in its own process
+(``python -m benchmarks.bench_training --case N``) so that the one-core case
+can be pinned to one CPU and nothing of one case warms another. In that
+process, first the env alone is stepped with random actions (the ceiling
+training could reach if learning were free, measured in the same run), then
+the trainer runs a warm-up update and timed updates, twice: from the fresh
+policy (it STOPs a quarter of the time, so episodes last a few steps and
+resets dominate the env's work) and from a trained-like one (the same
+network with its STOP logit lowered, so episodes last as long as a
+navigating policy's). Throughput is the trainer's own ``fps/total`` per
+update (collection, GAE, PPO epochs, weight sync), the median over timed updates.
 
-Rows differ in torch intra-op threads (the trainer's own renderer uses every core),
-in ``model.precision`` (bf16: the depth encoder under bfloat16 autocast) and in
-``collector.backend``: ``local`` steps the env and the policy in the trainer's
-process; ``multiprocess`` collects with 2 worker processes (8 sub-envs each,
-one torch thread each, the policy copy beside each env, each renderer on its
-share of the cores), so env stepping and
-the B = 8 policy forwards of the two halves run on both cores at once, and the
-learner (2 threads) does the update. Every row has the precision-neutral speed
-paths (dense GEMM for the last ResNet stage's 3×3 convs, the stem's max-pool in
-channels-last memory with the ReLU after it, aux-head LSTMs over episode
-segments grouped by length); before them, the loop gave
-falcon_mini 64² fp32 109 frames/s on 1 thread and 190 on 2 (idle machine,
-rollout 64, 2026-12-13).
+The episode-reset rows time ``SocialNavSimulator.reset`` of one sub-env at a
+time (as a collector resets a finished episode) over episodes drawn for the
+first time and drawn again, and the simulator's construction, which prepares
+every episode's goal field and humans' paths (``falcon/sim/episode_cache.py``).
 """
 
 from __future__ import annotations
 
-import contextlib
+import argparse
+import dataclasses
+import json
+import os
 import statistics
+import subprocess
+import sys
 import tempfile
 import time
+from pathlib import Path
 
-import torch
-
+from benchmarks import heads_cost
 from benchmarks.common import table
 
 NUM_ENVS = 16
-HUMANS = 6
-#: (variant, depth side, torch intra-op threads, model.precision, collector.backend); falcon_mini 64² fp32 local
-#: on 1 thread is the default configuration (the same-run baseline for the faster rows below it)
-CASES = (("tiny", 64, 1, "fp32", "local"), ("falcon_mini", 64, 1, "fp32", "local"),
-         ("falcon_mini", 64, 2, "fp32", "local"), ("falcon_mini", 64, 2, "bf16", "local"),
-         ("falcon_mini", 64, 2, "bf16", "multiprocess"), ("tiny", 128, 2, "fp32", "local"),
-         ("falcon_mini", 128, 2, "fp32", "local"), ("falcon_mini", 128, 2, "bf16", "multiprocess"),
-         ("falcon", 128, 2, "bf16", "multiprocess"))
-QUICK_CASES = (("tiny", 64, 1, "fp32", "local"), ("falcon_mini", 64, 1, "fp32", "local"),
-               ("falcon_mini", 64, 2, "bf16", "multiprocess"))
-WORKERS = 2  # collector.num_workers of the multiprocess rows
-TARGET = ("falcon_mini", 64, 300.0)
+TRAINED_STOP_BIAS = -5.0  # added to the STOP logit's bias: P(STOP) ~ 0.3 % a step, episodes of a navigating length
+BASE = ["experiment=ablation/falcon", f"env.num_envs={NUM_ENVS}", "trainer.validation.episodes=0",
+        "logger.progress_bar=false", "trainer.checkpoint_every=100000"]
+#: (label, overrides, CPUs the process may use (None: all), target frames/s, timed updates per policy)
+CASES = (
+    ("tiny 64², whole machine", ["model=tiny", "env.resolution=64", "trainer.policy_lag=1",
+                                 "trainer.reuse_freed_memory=true"], None, 1100.0, 4),
+    ("tiny 64², one core", ["model=tiny", "env.resolution=64", "trainer.num_threads=1", "env.renderer_threads=1",
+                            "trainer.reuse_freed_memory=true"], 1, 600.0, 4),
+    ("falcon_mini 64²", ["model=falcon_mini", "env.resolution=64", "model.precision=bf16", "trainer.policy_lag=1",
+                         "trainer.reuse_freed_memory=true"], None, 450.0, 3),
+    ("falcon_mini 64², 2 learner threads", ["model=falcon_mini", "env.resolution=64", "model.precision=bf16",
+                                            "trainer.policy_lag=1", "trainer.num_threads=2",
+                                            "trainer.reuse_freed_memory=true"], None, 450.0, 3),
+    ("falcon 128²", ["model=falcon", "env.resolution=128", "model.precision=bf16", "trainer.policy_lag=1",
+                     "trainer.reuse_freed_memory=true"], None, 60.0, 1),  # (~2 min an update)
+    ("falcon 128², 2 learner threads", ["model=falcon", "env.resolution=128", "model.precision=bf16",
+                                        "trainer.policy_lag=1", "trainer.num_threads=2",
+                                        "trainer.reuse_freed_memory=true"], None, 60.0, 1),
+)
+QUICK_UPDATES = 1
+HEADS_SHARE_TARGET = 0.40
 
 
-def _env_cfg(resolution: int):
-    from falcon.envs.config import EnvConfig
+def _compose(overrides: list[str]):
+    from hydra import compose, initialize_config_module
 
-    bins = {"edges_m2": [], "counts": [[HUMANS, HUMANS]], "max_humans": HUMANS}  # every episode: 6 humans
-    return EnvConfig(num_envs=NUM_ENVS, resolution=resolution, humans=True, max_humans=HUMANS,
-                     extra={"num_scenes": 2, "episodes_per_scene": 20, "sampler": {"population": bins}})
+    from falcon.trainer.config import register_configs, to_train_config
 
-
-def _train_cfg(variant: str, resolution: int, rollout: int, updates: int, threads: int | None = 1,
-               precision: str = "fp32", backend: str = "local"):
-    from falcon.trainer.config import TrainConfig
-
-    cfg = TrainConfig(name=f"bench_{variant}_{resolution}")
-    cfg.env = _env_cfg(resolution)
-    cfg.model.variant = variant
-    cfg.model.precision = precision
-    cfg.aux.heads = ["count", "position", "trajectory"]
-    cfg.trainer.rollout_length = rollout
-    cfg.trainer.total_frames = NUM_ENVS * rollout * updates
-    cfg.trainer.checkpoint_every = 10_000
-    cfg.trainer.num_threads = threads
-    cfg.trainer.reuse_freed_memory = True  # (off by default; see falcon/trainer/allocator.py)
-    # the interleaved trainers share this process: one's memory cap would see the others' memory as its own
-    # growth and trim after its every update (the memory benchmark measures the cap, one trainer per process)
-    cfg.trainer.free_memory_slack_mib = None
-    cfg.trainer.validation.episodes = 0
-    cfg.logger.progress_bar = False
-    cfg.collector.backend = backend
-    cfg.collector.num_workers = WORKERS if backend != "local" else 1
-    return cfg
+    register_configs()
+    with initialize_config_module(config_module="falcon.conf", version_base="1.3"):
+        return to_train_config(compose("config", overrides=overrides))
 
 
-def env_only_fps(resolution: int, steps: int, repeats: int = 3) -> float:
-    """Frames/s of the training env alone with random actions (the baseline): median of ``repeats`` blocks."""
+def _env_only(cfg, steps: int) -> float:
+    """Frames/s of the training env alone with random actions (resets included), median of 3 blocks."""
     from falcon.envs.make_env import make_env
 
-    env = make_env(_env_cfg(resolution), None, seed=0)
+    env = make_env(cfg.env, cfg.reward, seed=0)
     td = env.reset()
-    for _ in range(40):  # warm-up: numba compilation, the env's per-episode goal-field cache
+    for _ in range(20):  # warm-up
         _, td = env.step_and_maybe_reset(env.rand_action(td))
     rates = []
-    for _ in range(repeats):
+    for _ in range(3):
         t0 = time.perf_counter()
         for _ in range(steps):
             _, td = env.step_and_maybe_reset(env.rand_action(td))
@@ -100,75 +90,139 @@ def env_only_fps(resolution: int, steps: int, repeats: int = 3) -> float:
     return statistics.median(rates)
 
 
-def training_breakdowns(cases, rollout: int, updates: int) -> dict[tuple, dict[str, float]]:
-    """Median per-update frames/s and time split of each case, its updates interleaved with the others'.
+def _resets(cfg) -> dict:
+    """Simulator construction (episode preparation) and one-sub-env resets, first draw and repeat draw."""
+    import numpy as np
 
-    Every case's trainer is built first, then each round runs one update of
-    every case in turn (after one warm-up update each): a slow spell of this
-    noisy machine then hits every case alike, so the rows compare.
-    """
+    from falcon.envs.make_env import make_world
+    from falcon.sim.simulator import SocialNavSimulator
+
+    env_cfg = dataclasses.replace(cfg.env, episode_order="sequential")  # the first pass meets every episode once
+    world = make_world(env_cfg)
+    t0 = time.perf_counter()
+    sim = SocialNavSimulator(world, env_cfg, seed=0)
+    build = time.perf_counter() - t0
+    sim.reset()
+    mask = np.zeros(NUM_ENVS, bool)
+    times = {"first": [], "again": []}
+    for key in times:
+        sim.seed(0)  # (restarts the sequential order)
+        for k in range(len(world.episodes)):
+            mask[:] = False
+            mask[k % NUM_ENVS] = True
+            t = time.perf_counter()
+            sim.reset(mask)
+            times[key].append(time.perf_counter() - t)
+    return {"episodes": len(world.episodes), "build_s": build,
+            **{f"reset_{k}_ms": 1e3 * statistics.median(v) for k, v in times.items()},
+            **{f"reset_{k}_p99_ms": 1e3 * float(np.percentile(v, 99)) for k, v in times.items()}}
+
+
+def _train(cfg, updates: int, trained: bool) -> dict:
+    import torch
+
+    from falcon.sim.robot import STOP
     from falcon.trainer.ppo_loop import PPOTrainer
 
-    with contextlib.ExitStack() as stack:
-        trainers = {}
-        for case in cases:
-            variant, resolution, threads, precision, backend = case
-            run_dir = stack.enter_context(tempfile.TemporaryDirectory())
-            trainers[case] = PPOTrainer(_train_cfg(variant, resolution, rollout, updates + 1, threads, precision,
-                                                   backend), run_dir)
-        rows: dict[tuple, list] = {case: [] for case in cases}
+    with tempfile.TemporaryDirectory() as run_dir:
+        trainer = PPOTrainer(cfg, run_dir)
+        if trained:
+            with torch.no_grad():
+                trainer.net.actor_head.module.bias[STOP] += TRAINED_STOP_BIAS
+        rows = []
         try:
-            for round_ in range(updates + 1):  # round 0: warm-up (first collector, allocator, lazy inits)
-                for case, trainer in trainers.items():
-                    torch.set_num_threads(case[2])
-                    scalars = trainer.train_step()
-                    if round_:
-                        rows[case].append(scalars)
+            for i in range(updates + 1):  # update 0: warm-up (first collector, allocator, lazy inits)
+                scalars = trainer.train_step()
+                if i:
+                    rows.append(scalars)
         finally:
-            for trainer in trainers.values():
-                trainer._close_collector()
-                trainer.logger.close()
-    keys = ("time/env_s", "time/policy_forward_s", "time/gae_s", "time/update_s", "time/weight_sync_s", "fps/total")
-    return {case: {k: statistics.median(r[k] for r in rows[case]) for k in keys} for case in cases}
+            trainer._close_collector()
+            trainer.logger.close()
+    med = {k: statistics.median(r[k] for r in rows) for k in rows[0] if isinstance(rows[0][k], (int, float))}
+    return {"fps": med["fps/total"], "env_s": med["time/env_s"], "policy_s": med["time/policy_forward_s"],
+            "update_s": med["time/update_s"],
+            "episode_length": med.get("episode/num_steps", float("nan")),
+            "collect_wait_s": med.get("time/collect_wait_s", float("nan"))}
+
+
+def run_case(index: int, quick: bool) -> dict:
+    """One case in this process (its CPUs pinned): env-only rate, resets, training fresh and trained-like."""
+    label, overrides, cpus, _, updates = CASES[index]
+    if cpus is not None:
+        os.sched_setaffinity(0, sorted(os.sched_getaffinity(0))[:cpus])
+    rollout = 16 if quick else 128
+    cfg = _compose(BASE + overrides + [f"trainer.rollout_length={rollout}", f"trainer.total_frames={10**9}"])
+    updates = QUICK_UPDATES if quick else updates
+    out = {"label": label, "env_only_fps": _env_only(cfg, 16 if quick else 128)}
+    if index == 0:
+        out["resets"] = _resets(cfg)
+    for trained in (False, True):
+        out["trained" if trained else "fresh"] = _train(cfg, updates, trained)
+    return out
+
+
+def _run_cases(quick: bool) -> list[dict]:
+    results = []
+    for i in range(len(CASES)):
+        done = subprocess.run([sys.executable, "-m", "benchmarks.bench_training", "--case", str(i)]
+                              + (["--quick"] if quick else []), check=True, capture_output=True, text=True,
+                              cwd=Path(__file__).resolve().parents[1])
+        results.append(json.loads(done.stdout.strip().splitlines()[-1]))
+    return results
 
 
 def run(quick: bool) -> str:
-    cases = QUICK_CASES if quick else CASES
-    rollout, updates, env_steps = (16, 2, 20) if quick else (128, 4, 128)
-    torch.set_num_threads(1)
-    baseline = {res: env_only_fps(res, env_steps) for res in sorted({c[1] for c in cases})}
-    results = {}
-    for group in dict.fromkeys((c[0], c[1]) for c in cases):  # the cases of one variant and depth, interleaved
-        results.update(training_breakdowns([c for c in cases if c[:2] == group], rollout, updates))
-    rows, target_fps = [], None
-    for (variant, res, threads, precision, backend), b in results.items():
-        collect = b["time/env_s"] + b["time/policy_forward_s"]
-        total = collect + b["time/gae_s"] + b["time/update_s"] + b["time/weight_sync_s"]
-        policy = f"{b['time/policy_forward_s']:.2f}" if backend == "local" else "(in the workers)"
-        rows.append([variant, f"{res}²", backend if backend == "local" else f"{backend} x{WORKERS}", threads, precision,
-                     f"{b['fps/total']:.0f}", f"{baseline[res]:.0f}", f"{collect:.2f} ({100 * collect / total:.0f}%)",
-                     policy] + [f"{p:.2f} ({100 * p / total:.0f}%)"
-                                for p in (b["time/gae_s"], b["time/update_s"], b["time/weight_sync_s"])])
-        if (variant, res) == TARGET[:2] and b["fps/total"] > (target_fps or (0.0, ""))[0]:
-            target_fps = (b["fps/total"], f"collector={backend}, {threads} learner torch thread(s), {precision}")
-    head = ["variant", "depth", "collector", "learner torch threads", "encoder precision", "train frames/s",
-            "env-only frames/s (baseline)", "collect s", "of which policy fwd s", "GAE s", "update s", "weight sync s"]
+    load_before = os.getloadavg()[0]
+    results = _run_cases(quick)
+    load_after = os.getloadavg()[0]
+    rows = []
+    for (label, overrides, cpus, target, _), r in zip(CASES, results):
+        for policy in ("fresh", "trained"):
+            t = r[policy]
+            share = t["fps"] / r["env_only_fps"]
+            verdict = "" if target is None else (" (meets)" if t["fps"] >= target else " (misses)")
+            rows.append([label, "fresh" if policy == "fresh" else "trained-like", f"{t['episode_length']:.0f}",
+                         f"{t['fps']:,.0f}", f"{r['env_only_fps']:,.0f}", f"{100 * share:.0f}%",
+                         f"≥ {target:,.0f}{verdict}" if target else "", f"{t['env_s']:.2f}", f"{t['update_s']:.2f}"])
+    head = ["case", "policy", "episode length, steps", "train frames/s", "env-only frames/s (same run)",
+            "train / env-only", "target", "env s / update", "update s / update"]
+    resets = results[0]["resets"]
+    settings = "; ".join(f"{label}: `{' '.join(ov)}`" + (f" (pinned to {cpus} CPU)" if cpus else "")
+                         for label, ov, cpus, _, _ in CASES)
     lines = [
-        "## Training throughput (end-to-end PPO)",
+        "## Training throughput (end-to-end PPO, resets included)",
         "",
-        f"Falcon config (3 SPM heads, SocialNav reward), B = {NUM_ENVS}, {HUMANS} humans per episode, "
-        f"rollout {rollout} steps, 2 epochs x 2 minibatches, trainer.reuse_freed_memory=true, "
-        "trainer.free_memory_slack_mib=null (several trainers share the process); "
-        f"medians over {updates} updates after a warm-up, "
-        "the updates of the rows of one variant and depth interleaved (one of each in turn). "
-        "Seconds are per update; the baseline is the env alone with random actions (one process). "
-        f"multiprocess: {WORKERS} worker processes, one torch thread and one ray-casting thread each; weight sync: "
-        "the new weights sent to them after the update.",
+        f"`falcon-train {' '.join(BASE)}` plus each case's overrides ({settings}); "
+        f"rollout {16 if quick else 128} steps, social-proc-home/train ({resets['episodes']} episodes). Each case in its "
+        f"own process; medians over {QUICK_UPDATES if quick else '/'.join(str(c[4]) for c in CASES)} timed updates "
+        "(per case, in order) after a warm-up update, from the fresh "
+        f"policy and from a trained-like one (STOP logit {TRAINED_STOP_BIAS:+.0f}). Env-only: the same env with random "
+        "actions in the same process before training. Machine load (1-minute load average): "
+        f"{load_before:.1f} at the start, {load_after:.1f} at the end, on {os.cpu_count()} cores.",
         "",
         table(head, rows),
+        "",
+        "Episode resets (tiny 64² case's env, one sub-env at a time, B = 16): simulator construction, which prepares "
+        f"every episode, {resets['build_s']:.1f} s for {resets['episodes']} episodes; a reset "
+        f"{resets['reset_first_ms']:.2f} ms (median; p99 {resets['reset_first_p99_ms']:.2f}) on an episode's first "
+        f"draw and {resets['reset_again_ms']:.2f} ms (p99 {resets['reset_again_p99_ms']:.2f}) on later draws, its first "
+        "frame rendered included. Target: ≤ 2 ms, first draw or not.",
+        "",
+        heads_cost.section(quick),
+        "",
+        f"Target: the heads' share of a tiny update ≤ {HEADS_SHARE_TARGET:.0%}.",
     ]
-    if target_fps is not None:
-        verdict = "meets" if target_fps[0] >= TARGET[2] else "misses"
-        lines += ["", f"Target: falcon_mini at 64² >= {TARGET[2]:.0f} frames/s; best measured {target_fps[0]:.0f} "
-                      f"with {target_fps[1]} ({verdict})."]
     return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description="one case of the training benchmark (prints one JSON line)")
+    parser.add_argument("--case", type=int, required=True)
+    parser.add_argument("--quick", action="store_true")
+    args = parser.parse_args(argv)
+    print(json.dumps(run_case(args.case, args.quick)))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

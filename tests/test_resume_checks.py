@@ -105,3 +105,11 @@ def test_at_least_two_full_checkpoints_are_kept():
     cfg.trainer.keep_full_checkpoints = 1
     with pytest.raises(FalconInputError, match="trainer.keep_full_checkpoints"):
         PPOTrainer(cfg, "unused", env_factory=make_fake_env)
+
+
+def test_a_run_saved_with_the_embree_default_resumes_under_auto():
+    # the default moved from embree to auto; the images agree, so an older run continues without resume_allow_changes
+    saved = {"env": {"renderer_backend": "embree", "episode_cache_mib": 1024.0}, "trainer": {"lr": 1e-3}}
+    given = {"env": {"renderer_backend": "auto", "episode_cache_mib": 0.0}, "trainer": {"lr": 1e-3}}
+    assert config_differences(saved, given) == {}
+    assert set(config_differences(saved, {**given, "trainer": {"lr": 2e-3}})) == {"trainer.lr"}

@@ -2,7 +2,7 @@
 # Quickstart (the README's main job): a tiny policy learns PointNav in minutes on 2 CPU cores.
 # No humans, R_pointnav only, short episodes of the built-in dataset; at the end it scores the
 # policy and a uniformly random one on human-free validation episodes and prints the table.
-# Measured: about 4 minutes on 2 shared cores; success 30% vs 0% for the random policy (2026-12-13, fused Adam; 42% before it).
+# Measured: 1 min 44 s on 2 idle cores; success 50% vs 0% for the random policy (2026-12-17; with trainer.policy_lag=1: 1 min 24 s, 65%; 40 episodes, one seed each).
 defaults:
   - override /model: tiny
   - override /reward: pointnav

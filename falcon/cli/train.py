@@ -4,6 +4,7 @@ Examples::
 
     falcon-train experiment=quickstart
     falcon-train experiment=pointnav_pretrain
+    falcon-train experiment=pointnav_imitation                   # PointNav by DAgger from the A* oracle
     falcon-train experiment=ablation/falcon init_from=outputs/pointnav_pretrain/seed0/checkpoints/policy_final.pt
     falcon-train experiment=ablation/falcon resume=true          # continue an interrupted run
     falcon-train -m experiment=ablation/pointnav,ablation/falcon seed=0,1,2
@@ -60,10 +61,13 @@ def format_summary(summary: dict) -> str:
 
 def run(cfg: DictConfig, run_dir: str | Path) -> dict:
     """Trains from a composed config into ``run_dir``; returns the summary."""
+    from falcon.trainer import imitation, ppo_loop
     from falcon.trainer.config import to_train_config
-    from falcon.trainer.ppo_loop import train
 
-    return train(to_train_config(cfg), run_dir)
+    train_cfg = to_train_config(cfg)
+    # algorithm=dagger trains by imitation; any other value goes to PPO, whose config check names the accepted ones
+    trainer = imitation if train_cfg.algorithm == "dagger" else ppo_loop
+    return trainer.train(train_cfg, run_dir)
 
 
 def resume_command(task_overrides, run_dir: Path) -> str:

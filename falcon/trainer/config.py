@@ -27,10 +27,13 @@ from falcon.envs.config import EnvConfig
 from falcon.envs.transforms.stack import RewardConfig
 from falcon.errors import FalconInputError
 from falcon.losses.socialnav_ppo import PPOCoefficients
+from falcon.trainer.imitation_config import ImitationConfig, validate_imitation
 
 SCHEMA_NAME = "falcon_train_schema"
 LOGGER_BACKENDS = {"csv": None, "tensorboard": "tensorboard", "wandb": "wandb"}  # backend -> package it needs
 COLLECTOR_BACKENDS = {"local": None, "multiprocess": None, "ray": "ray"}  # backend -> package it needs
+ALGORITHMS = {"ppo": "falcon/trainer/ppo_loop.py", "dagger": "falcon/trainer/imitation.py"}  # algorithm -> its trainer
+POLICY_LAGS = {0: "collect, then update", 1: "collect the next batch during the update, with the weights before it"}
 
 
 @dataclass
@@ -76,9 +79,10 @@ class TrainerConfig:
     beta_main: float = PPOCoefficients.beta_main  # β_main, weight of the PPO loss in L_total
     normalize_advantage: bool = PPOCoefficients.normalize_advantage  # the release does not normalise advantages
     checkpoint_every: int = 50  # updates between checkpoints; the envs are reset there (exact resume)
+    policy_lag: int = 0  # updates between a batch's behaviour weights and the learner's: 0 collects, then updates; 1 collects the next batch during the update (falcon/trainer/collection/overlap.py)
     keep_full_checkpoints: int = 2  # full checkpoints kept, >= 2 (a corrupt newest one falls back to the one before; policy checkpoints are all kept)
     device: str = "cpu"  # torch device of the networks and the update
-    num_threads: int | None = None  # torch intra-op threads (None: torch's default)
+    num_threads: int | None = None  # torch intra-op threads of the learner (None: torch's default; with policy_lag=1 half the cores, the collection has the rest)
     reuse_freed_memory: bool = False  # glibc malloc keeps freed blocks for reuse: faster updates, keeps its footprint (falcon/trainer/allocator.py)
     free_memory_slack_mib: float | None = 64.0  # RSS may pass the footprint after update 2 by this much, then malloc's free pages go back to the kernel (falcon/trainer/memory_cap.py); None: never
     validation: ValidationConfig = field(default_factory=ValidationConfig)  # end-of-training scoring
@@ -123,6 +127,7 @@ class TrainConfig:
     label: str | None = None  # the run's row label in falcon-report tables, e.g. "Falcon (all)" (None: the name)
     table_row: int | None = None  # the row's place in falcon-report tables, Table II order (None: after the numbered rows)
     seed: int = 0  # seed of python / numpy / torch and of the env
+    algorithm: str = "ppo"  # ppo (RL) | dagger (imitation of the A* oracle, the imitation section)
     resume: bool = False  # continue from the newest full checkpoint in this run's dir
     resume_allow_changes: list = field(default_factory=list)  # with resume: config keys (or sections) that may differ from the saved run's, e.g. [trainer.lr]
     init_from: str | None = None  # policy checkpoint to start from (e.g. the PointNav pretraining's policy_final.pt)
@@ -132,6 +137,7 @@ class TrainConfig:
     model: ModelConfig = field(default_factory=ModelConfig)  # the policy network
     aux: AuxConfig = field(default_factory=AuxConfig)  # auxiliary heads and losses (falcon/auxiliary/config.py)
     trainer: TrainerConfig = field(default_factory=TrainerConfig)  # PPO and the run's schedule
+    imitation: ImitationConfig = field(default_factory=ImitationConfig)  # DAgger's β schedule, algorithm=dagger only (falcon/trainer/imitation_config.py)
     collector: CollectorConfig = field(default_factory=CollectorConfig)  # where rollouts are collected
     logger: LoggerConfig = field(default_factory=LoggerConfig)  # where scalars go
     viz: VizConfig = field(default_factory=VizConfig)  # debug stream
@@ -220,6 +226,8 @@ def validate_config(cfg: TrainConfig) -> TrainConfig:
         raise _bad("name", cfg.name, "a non-empty experiment name (choose experiment=...)")
     if cfg.table_row is not None:
         _positive_int("table_row", cfg.table_row)
+    if cfg.algorithm not in ALGORITHMS:
+        raise _bad("algorithm", cfg.algorithm, " | ".join(ALGORITHMS))
     cfg.env.validate()
     build_reward_transforms(cfg.reward)  # checks every weight
     get_variant(cfg.model.variant, **dict(cfg.model.overrides))
@@ -248,6 +256,8 @@ def validate_config(cfg: TrainConfig) -> TrainConfig:
     _number("trainer.clip_epsilon", t.clip_epsilon, 0.0, 1.0, low_open=True)
     for key in ("critic_coeff", "entropy_coeff", "beta_main"):
         _number(f"trainer.{key}", getattr(t, key), 0.0, float("inf"))
+    if type(t.policy_lag) is not int or t.policy_lag not in POLICY_LAGS:
+        raise _bad("trainer.policy_lag", t.policy_lag, " | ".join(f"{lag} ({why})" for lag, why in POLICY_LAGS.items()))
     if t.num_threads is not None:
         _positive_int("trainer.num_threads", t.num_threads)
     if t.free_memory_slack_mib is not None:
@@ -272,6 +282,7 @@ def validate_config(cfg: TrainConfig) -> TrainConfig:
                    f"pip install {package}, or use logger=csv)")
     _positive_int("logger.log_every", cfg.logger.log_every)
     validate_collector(cfg.collector, cfg.env.num_envs)
+    validate_imitation(cfg)
     from falcon.trainer.callbacks import VIZ_FACTORIES
 
     if cfg.viz.name not in VIZ_FACTORIES:

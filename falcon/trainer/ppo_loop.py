@@ -14,13 +14,21 @@ One update:
 5. the new weights sent to the collection workers (worker backends only);
 6. scalars logged, progress bar advanced, checkpoints every ``checkpoint_every`` updates.
 
+``trainer.policy_lag=1`` overlaps 1 and 3-4: right after taking batch k the
+collection of batch k+1 starts in the background with the weights before
+update k (``collection/overlap.py``), and update k runs meanwhile; the next
+step waits only for what the update did not hide (``time/collect_wait_s``).
+``train/policy_lag`` logs each batch's lag: 0 for a segment's first batch,
+1 for a prefetched one.
+
 Exact resume: the run is cut into segments of ``checkpoint_every`` updates.
 Each segment starts collection on the env(s) re-seeded from
 ``(seed, update)`` and fully reset, right after the checkpoint of that update
 was written (``collection/`` says how for each backend). A resumed run
 restores the checkpoint (weights, optimizer, RNG states, counters) and
 starts the same segment the same way, so everything it computes afterwards
-equals the uninterrupted run. The price: episodes running
+equals the uninterrupted run (with ``policy_lag=1`` no batch is collected
+ahead across a segment boundary, so this holds too). The price: episodes running
 at a checkpoint boundary are cut (their last step still bootstraps from the
 critic, so advantages stay unbiased). ``resume=true`` checks the config
 given against the one saved in the checkpoint and passes over an unreadable
@@ -28,10 +36,12 @@ newest checkpoint (``resume.py``).
 
 Stopping early: Ctrl-C (SIGINT) or SIGTERM lets the current update finish,
 writes a full checkpoint of it and raises :class:`TrainingInterrupted`
-(``interrupts.py``); an interrupted run writes no ``summary.json`` (that file
-marks a finished run; ``falcon-report`` reads an unfinished one from
-``metrics.jsonl``). A write that fails for the file system's sake (full disk,
-permissions) raises :class:`RunWriteError` (``run_dir.py``).
+(``interrupts.py``; with ``policy_lag=1`` the batch in flight is waited for
+and dropped, then the workers stopped, as on any way out); an interrupted
+run writes no ``summary.json`` (that file marks a finished run;
+``falcon-report`` reads an unfinished one from ``metrics.jsonl``). A write
+that fails for the file system's sake (full disk, permissions) raises
+:class:`RunWriteError` (``run_dir.py``).
 """
 
 from __future__ import annotations
@@ -56,6 +66,7 @@ from falcon.trainer.build import EnvFactory, build_training, config_summary
 from falcon.trainer.callbacks import BatchCallback, close_callbacks, make_viz_callback
 from falcon.trainer.checkpoint import CheckpointDir, init_policy_from, restore_full_checkpoint, save_full_checkpoint
 from falcon.trainer.collection import CollectorFailure, make_collection
+from falcon.trainer.collection.overlap import OverlappedCollection, learner_threads
 from falcon.trainer.config import TrainConfig, validate_config
 from falcon.trainer.episode_stats import batch_statistics
 from falcon.trainer.interrupts import InterruptGuard, StopNow, TrainingInterrupted
@@ -127,6 +138,8 @@ class PPOTrainer:
         t = cfg.trainer
         if t.num_threads is not None:
             torch.set_num_threads(t.num_threads)
+        elif t.policy_lag == 1:  # the collection runs at the same time: it keeps the other cores
+            torch.set_num_threads(learner_threads())
         if t.reuse_freed_memory:
             reuse_freed_memory()
         self.memory_cap = FreeMemoryCap(t.free_memory_slack_mib)
@@ -164,6 +177,7 @@ class PPOTrainer:
         self.logger = RunLogger(self.run_dir, cfg.logger.backend, exp_name=cfg.name, hparams=config_summary(cfg),
                                 resume_update=(self.update, self.frames) if resume_from is not None else None,
                                 project=cfg.logger.project)
+        self.overlapped = isinstance(self.collection, OverlappedCollection)
         self.policy_clock = _Stopwatch(self.parts.collect_policy)
         self._segment_update: int | None = None
         self._stop_requested = False
@@ -223,6 +237,12 @@ class PPOTrainer:
                 steps += 1
         return {f"train/{name}": value / steps for name, value in sums.items()}
 
+    def _prefetches(self, frames: int) -> bool:
+        """Whether the next batch is collected during this update: ``policy_lag=1``, within the segment and the run."""
+        t = self.cfg.trainer
+        return (self.overlapped and (self.update + 1) % t.checkpoint_every != 0
+                and self.frames + frames < t.total_frames and not self._stop_requested)
+
     def train_step(self) -> dict[str, float]:
         """One update (collect, callbacks, GAE, PPO epochs); returns its scalars."""
         if self._segment_update is None or (self.update % self.cfg.trainer.checkpoint_every == 0
@@ -231,7 +251,14 @@ class PPOTrainer:
         t0 = time.perf_counter()
         batch = self.collection.next_batch()
         frames = batch.numel()
-        t_collect = time.perf_counter() - t0
+        t_wait = time.perf_counter() - t0
+        lag, t_collect, t_prefetch = 0, t_wait, 0.0
+        if self.overlapped:
+            lag, t_collect = self.collection.batch_lag, self.collection.batch_seconds
+            t1 = time.perf_counter()
+            if self._prefetches(frames):
+                self.collection.prefetch()  # batch k+1, collected by these weights (before update k) meanwhile
+            t_prefetch = time.perf_counter() - t1  # (the weights go to the collection's copy first)
         t_policy = self.policy_clock.take()
         info = {"update": self.update, "frames": self.frames + frames, "run_dir": self.run_dir, "trainer": self}
         for callback in self.callbacks:
@@ -245,21 +272,25 @@ class PPOTrainer:
         t_update = time.perf_counter() - t2
         t3 = time.perf_counter()
         self.collection.sync_weights()  # the workers' policy copies get the new weights (local: nothing to send)
-        t_sync = time.perf_counter() - t3
+        t_sync = time.perf_counter() - t3 + t_prefetch
         scalars.update(batch_statistics(batch))
         del batch  # (its memory is free before the cap looks at RSS)
-        scalars.update(self.memory_cap.after_update())
-        self.update += 1
-        self.frames += frames
-        self.episodes += int(scalars["episode/count"])
+        self._count_update(scalars, frames)
         total = time.perf_counter() - t0
         scalars.update({
             "time/env_s": t_collect - t_policy, "time/policy_forward_s": t_policy, "time/gae_s": t_gae,
             "time/update_s": t_update, "time/weight_sync_s": t_sync, "fps/total": frames / total,
-            "fps/collect": frames / t_collect,
+            "fps/collect": frames / t_collect, "time/collect_wait_s": t_wait, "train/policy_lag": float(lag),
             "episode/total": float(self.episodes),
         })
         return scalars
+
+    def _count_update(self, scalars: dict, frames: int) -> None:
+        """After an update (its batch already dropped): the memory cap's scalars, then the counters."""
+        scalars.update(self.memory_cap.after_update())
+        self.update += 1
+        self.frames += frames
+        self.episodes += int(scalars["episode/count"])
 
     def _write_failure_hint(self) -> str:
         latest = self.checkpoints.latest_full()

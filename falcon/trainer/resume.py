@@ -17,11 +17,13 @@ run stops with one :class:`~falcon.errors.FalconInputError` line.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 from pathlib import Path
 
 from falcon.errors import FalconInputError
 from falcon.trainer.checkpoint import CheckpointDir, load_full_checkpoint
+from falcon.trainer.config import TrainConfig
 
 log = logging.getLogger(__name__)
 
@@ -33,6 +35,8 @@ RESUME_FREE_KEYS = (
     "trainer.validation",  # end-of-training scoring
     "trainer.device", "trainer.num_threads", "trainer.reuse_freed_memory", "trainer.free_memory_slack_mib",  # where, how fast
     "env.renderer_threads",  # the images do not depend on the thread count
+    "env.renderer_backend",  # gl and embree give the same images (tests/test_depth_backend_auto.py), auto picks one
+    "env.episode_cache_mib",  # when fields are computed, not what they are
     "collector.worker_threads", "collector.ray_address", "collector.ray_num_cpus", "collector.cpus_per_worker",
     "collector.max_worker_restarts",
     "logger", "viz",
@@ -56,11 +60,24 @@ def _covered(key: str, prefixes) -> bool:
 
 
 def config_differences(saved: dict, given: dict, allowed=()) -> dict[str, tuple]:
-    """``{key: (saved, given)}`` for every key that differs and is neither free nor in ``allowed``."""
+    """``{key: (saved, given)}`` for every key that differs and is neither free nor in ``allowed``.
+
+    A schema field the saved config lacks (added since it was written) does
+    not differ when given at its default: a new field's default keeps the old
+    computation.
+    """
     a, b = flatten(saved), flatten(given)
+    defaults = flatten(dataclasses.asdict(TrainConfig()))
     missing = "(not set)"
-    return {key: (a.get(key, missing), b.get(key, missing)) for key in sorted(set(a) | set(b))
-            if a.get(key, missing) != b.get(key, missing) and not _covered(key, RESUME_FREE_KEYS + tuple(allowed))}
+    out = {}
+    for key in sorted(set(a) | set(b)):
+        old, new = a.get(key, missing), b.get(key, missing)
+        if old == new or _covered(key, RESUME_FREE_KEYS + tuple(allowed)):
+            continue
+        if key not in a and key in defaults and new == defaults[key]:
+            continue
+        out[key] = (old, new)
+    return out
 
 
 def check_resumed_config(saved: dict, given: dict, allowed, path: Path) -> None:

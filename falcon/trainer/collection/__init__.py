@@ -14,8 +14,10 @@ The worker backends share :mod:`.workers` (each worker's env factory, weight
 sync, replacing dead workers). Every backend returns the same ``(env.num_envs,
 T)`` batch on ``trainer.device`` and restarts collection from a seed at each
 segment (:meth:`start_segment`), so a segment's batches depend on its seed and
-the weights only, for every backend. Imports run one way: this table → the
-backend modules → :mod:`.workers`.
+the weights only, for every backend. With ``trainer.policy_lag=1``
+:mod:`.overlap` wraps the backend (``local``: one worker process) and
+collects the next batch during the update. Imports run one way: this table
+→ :mod:`.overlap` → the backend modules → :mod:`.workers`.
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from falcon.trainer.build import EnvFactory, TrainingParts
-from falcon.trainer.collection import local, multiprocess, ray
+from falcon.trainer.collection import local, multiprocess, overlap, ray
 from falcon.trainer.collection.workers import CollectorFailure
 from falcon.trainer.config import TrainConfig
 
@@ -34,5 +36,10 @@ BACKENDS: dict[str, Callable] = {"local": local.build, "multiprocess": multiproc
 
 
 def make_collection(cfg: TrainConfig, parts: TrainingParts, env_factory: EnvFactory | None = None):
-    """The collection of ``cfg.collector.backend`` (config validated); call before hooking anything onto the policy."""
+    """The collection of ``cfg.collector.backend`` (config validated); call before hooking anything onto the policy.
+
+    ``trainer.policy_lag=1``: an :class:`~.overlap.OverlappedCollection` over that backend.
+    """
+    if cfg.trainer.policy_lag == 1:
+        return overlap.build(cfg, parts, env_factory, BACKENDS)
     return BACKENDS[cfg.collector.backend](cfg, parts, env_factory)
