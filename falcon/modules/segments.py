@@ -30,6 +30,17 @@ import torch
 __all__ = ["EpisodeRows", "EpisodeSegments"]
 
 
+def episode_starts(is_init: torch.Tensor) -> torch.Tensor:
+    """``(B, T)`` bool episode starts of a ``(B, T)`` or ``(B, T, 1)`` mask; every row's first step starts one."""
+    if is_init.dim() == 3:
+        is_init = is_init.squeeze(-1)
+    if is_init.dim() != 2:
+        raise ValueError(f"is_init must be (B, T) or (B, T, 1), got shape {tuple(is_init.shape)}")
+    starts = is_init.bool().clone()
+    starts[:, 0] = True
+    return starts
+
+
 @dataclass
 class EpisodeSegments:
     """Where each step of a ``(B, T)`` batch sits in the padded ``(N, L)`` segment layout.
@@ -51,12 +62,7 @@ class EpisodeSegments:
     @classmethod
     def from_is_init(cls, is_init: torch.Tensor) -> EpisodeSegments:
         """Segments of a ``(B, T)`` (or ``(B, T, 1)``) boolean episode-start mask."""
-        if is_init.dim() == 3:
-            is_init = is_init.squeeze(-1)
-        if is_init.dim() != 2:
-            raise ValueError(f"is_init must be (B, T) or (B, T, 1), got shape {tuple(is_init.shape)}")
-        starts = is_init.bool().clone()
-        starts[:, 0] = True
+        starts = episode_starts(is_init)
         steps = torch.arange(starts.shape[1], device=starts.device).expand_as(starts)
         local = starts.long().cumsum(dim=1) - 1
         per_row = starts.long().sum(dim=1)
@@ -145,12 +151,7 @@ class EpisodeRows:
     @classmethod
     def from_is_init(cls, is_init: torch.Tensor) -> EpisodeRows:
         """The packed rows of a ``(B, T)`` (or ``(B, T, 1)``) boolean episode-start mask."""
-        if is_init.dim() == 3:
-            is_init = is_init.squeeze(-1)
-        if is_init.dim() != 2:
-            raise ValueError(f"is_init must be (B, T) or (B, T, 1), got shape {tuple(is_init.shape)}")
-        starts = is_init.bool().clone()
-        starts[:, 0] = True
+        starts = episode_starts(is_init)
         episode = starts.long().cumsum(dim=1) - 1
         index = torch.arange(starts.shape[1], device=starts.device) + episode
         length = int(index[:, -1].max()) + 1
