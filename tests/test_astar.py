@@ -109,6 +109,16 @@ def test_bad_settings_fail_at_construction():
         PlannerConfig(waypoint_radius=-1.0)
 
 
+def test_a_bearing_exactly_between_two_headings_is_met_instead_of_swinging():
+    """A goal at 45 deg with 10 deg turns from yaw 0: the float32 yaws after 4 and 5 turns are both ~5 deg off it."""
+    policy = AStarPolicy(OracleWorld(navgrids=[two_rooms()], obstacle_sets=None, turn_angle_deg=10.0))
+    turn = math.radians(10.0)
+    yaws = torch.cumsum(torch.full((5,), turn, dtype=torch.float32), 0)[3:].tolist()  # (as the env sums them)
+    goal = [[2.5, 2.5]] * 2
+    action = policy(obs_td([[1.0, 1.0, y] for y in yaws], goal, [2.1, 2.1]))[keys.ACTION].tolist()
+    assert action == [FORWARD, FORWARD]
+
+
 def test_astar_succeeds_in_human_free_episodes():
     """The issue's check: >= 95% success on a small generated set without humans."""
     episodes = make_episodes(32, seed=0, humans=False)

@@ -96,7 +96,7 @@ def test_hall_test_split_has_the_castle(shared_scenes, tmp_path):
                                    castle_map=str(castle_map))
     assert [p.relative_to(tmp_path / "social-proc-hall" / "scenes").as_posix() for p in paths] == [CASTLE_SCENE_ID]
     assert len(episodes) == 2 and all(e.scene_id == CASTLE_SCENE_ID for e in episodes)
-    assert all(e.geodesic_distance >= 3.0 for e in episodes)
+    assert all(e.geodesic_distance >= 6.0 for e in episodes)  # the hall split samples 6-24 m episodes
 
 
 @pytest.mark.parametrize(("args", "kwargs", "match"), [

@@ -86,21 +86,28 @@ def test_result_files_round_trip_and_leave_no_temporary_files(tmp_path, world):
     assert "A* on test-world/test" in format_summary(back)
 
 
-def test_a_learned_policy_checkpoint_evaluates_deterministically_and_another_shape_is_refused(tmp_path, world):
+def test_a_learned_policy_checkpoint_evaluates_reproducibly_in_both_conventions_and_another_shape_is_refused(
+        tmp_path, world):
     short = dict(num_envs=2, resolution=16, max_steps=20)  # an untrained policy wanders: cap the episodes
     env = make_test_env(world, env_config(**short), seed=0)
     torch.manual_seed(0)
     net = build_policy(env.observation_spec, env.action_spec, "tiny", hidden_size=16)
     path = save_policy_checkpoint(tmp_path / "policy_final.pt", net, {"name": "tiny-test", "seed": 0})
-    records = []
-    for _ in range(2):
+    runs = {}
+    for actions in ("sampled", "argmax", "sampled", "argmax"):
         env = make_test_env(world, env_config(**short), seed=0)
         loaded = load_policy(str(path), env)
         assert loaded.method == "tiny-test" and loaded.kind == "checkpoint"
         for t in loaded.env_transforms:
             env.append_transform(t)
-        records.append(evaluate(env, loaded.module, num_episodes=3, progress=False).records)
-    assert records[0] == records[1] and len(records[0]) == 3
+        torch.manual_seed(1)  # (the sampled actions' draws)
+        runs.setdefault(actions, []).append(
+            [r["num_steps"] for r in evaluate(env, loaded.module, num_episodes=3, progress=False, actions=actions).records])
+    for actions, (first, second) in runs.items():
+        assert first == second and len(first) == 3, actions  # same seed, same episodes
+    assert runs["sampled"][0] != runs["argmax"][0]  # the conventions act differently
+    with pytest.raises(FalconInputError, match="sampled | argmax"):
+        evaluate(env, loaded.module, num_episodes=1, progress=False, actions="greedy")
     # The same file on an env with another image size: the weights cannot fit.
     other = make_test_env(world, env_config(**{**short, "resolution": 24}), seed=0)
     with pytest.raises(FalconInputError, match="another model shape"):

@@ -20,7 +20,7 @@ FLOORS = {
     "falcon": 0, "falcon.errors": 0, "falcon.atomic": 0, "falcon.keys": 0,  # base: names, errors, atomic writes
     "falcon.sim": 1,  # the simulator core: arrays only
     "falcon.envs": 2, "falcon.modules": 2, "falcon.losses": 2,  # building blocks: TorchRL env, modules, losses
-    "falcon.runfiles": 2, "falcon.checkpoints": 2, "falcon.auxiliary": 2,
+    "falcon.runfiles": 2, "falcon.checkpoints": 2, "falcon.auxiliary": 2, "falcon.pretrained": 2,
     "falcon.trainer": 3, "falcon.baselines": 3, "falcon.evaluation": 3, "falcon.reporting": 3, "falcon.viz": 3,
     "falcon.cli": 4,  # entry points
 }

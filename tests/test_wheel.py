@@ -94,15 +94,16 @@ def test_the_wheel_holds_every_module_config_and_asset(wheel):
 
 
 def test_falcon_imports_from_the_venv_not_the_repository(venv, empty_cwd):
-    probe = ("import json, sys, falcon, falcon.assets, falcon.cli.train as t; "
+    probe = ("import json, sys, falcon, falcon.assets, falcon.pretrained as p, falcon.cli.train as t; "
              "print(json.dumps([falcon.__file__, str(t.CONF_DIR), str(falcon.assets.SCENES), "
-             "[type(f).__name__ for f in sys.meta_path]]))")
+             "[type(f).__name__ for f in sys.meta_path], str(p.FOLDER), p.names()]))")
     out = subprocess.run([str(venv / "bin" / "python"), "-c", probe], cwd=empty_cwd, capture_output=True, text=True,
                          env=_env(empty_cwd.parent), timeout=120)
     assert out.returncode == 0, out.stderr[-3000:]
-    package, conf, scenes, finders = json.loads(out.stdout)
+    package, conf, scenes, finders, starts, names = json.loads(out.stdout)
     site = venv.resolve()
-    for path in (package, conf, scenes):
+    assert names and names == sorted(p.stem for p in (Path(__file__).parents[1] / "falcon" / "pretrained").glob("*.pt"))
+    for path in (package, conf, scenes, starts):
         assert Path(path).resolve().is_relative_to(site), path
     assert "_EditableFinder" not in finders  # the repository's editable install is off
     assert Path(conf, "experiment", "quickstart.yaml").is_file()
@@ -117,7 +118,7 @@ def test_train_quickstart_from_an_empty_folder(venv, empty_cwd):
     summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["frames"] == 32 and summary["name"] == "quickstart"
     assert (run_dir / "checkpoints" / "policy_final.pt").is_file()
-    assert "| policy |" in run.stdout and "| random |" in run.stdout  # the validation table
+    assert "| policy |" in run.stdout and "| A* |" in run.stdout  # the validation table: trained policy and A*
     sources = OmegaConf.load(run_dir / ".hydra" / "hydra.yaml").hydra.runtime.config_sources
     assert {"path": "falcon.conf", "schema": "pkg", "provider": "main"} in [dict(s) for s in sources]
 

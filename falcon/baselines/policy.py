@@ -75,10 +75,15 @@ def wrap_angle(a: np.ndarray) -> np.ndarray:
     return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
 
 
+#: rad added to half a turn: a bearing exactly between two reachable headings is met from either side although
+#: the pose is float32 and its yaw the sum of many turns (1e-9 was not: the robot swung left and right forever)
+_TIE_MARGIN = 1e-3
+
+
 def effective_tolerance(tolerance, turn_angle: float) -> np.ndarray:
     """A heading tolerance (rad) of at least half a turn: a smaller one could never be
     met, and the robot would swing left and right forever."""
-    return np.maximum(np.asarray(tolerance, dtype=np.float64), 0.5 * turn_angle + 1e-9)
+    return np.maximum(np.asarray(tolerance, dtype=np.float64), 0.5 * turn_angle + _TIE_MARGIN)
 
 
 def turn_or_forward(yaw: np.ndarray, desired: np.ndarray, tolerance: np.ndarray, turn_angle: float) -> np.ndarray:

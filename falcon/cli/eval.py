@@ -30,6 +30,7 @@ from omegaconf.errors import OmegaConfBaseException
 
 from falcon.cli.out_folder import writable_folder, write_failed
 from falcon.errors import FalconInputError
+from falcon.evaluation.runner import ACTIONS, DEFAULT_ACTIONS
 
 log = logging.getLogger("falcon.eval")
 
@@ -40,11 +41,12 @@ BASELINE_RESOLUTION = 8  # pixels: depth rendered for the oracle baselines, whic
 class EvalCliConfig:
     """Options of ``falcon-eval`` (every one a ``key=value`` override)."""
 
-    policy: str = MISSING  # astar | orca | path of a policy checkpoint (*.pt)
+    policy: str = MISSING  # astar | orca | pretrained:NAME (a shipped start) | path of a policy checkpoint (*.pt)
     dataset: str = "social-proc-home"  # built-in dataset name or a *.json.gz episode file (needs env.scenes_dir)
     split: str = "test"  # train | val | test
     seed: int = 0  # env seed (crowd randomness) and torch seed; same seed -> same numbers
     num_envs: int = 8  # sub-environments stepped together
+    actions: str = DEFAULT_ACTIONS  # a learned policy's actions: sampled (Habitat's convention) | argmax (the mode)
     max_episodes: int | None = None  # evaluate only the first N episodes (None: every episode of the split)
     out: str | None = None  # result folder (default outputs/eval/<policy>_<dataset>_<split>_seed<seed>)
     name: str | None = None  # method name in tables (default: A*, ORCA, or the training run's name)
@@ -55,8 +57,9 @@ class EvalCliConfig:
 
 
 USAGE = (
-    "usage: falcon-eval policy=<astar|orca|PATH.pt> [dataset=NAME] [split=test] [seed=0] [num_envs=8]\n"
-    "                   [max_episodes=N] [out=DIR] [name=METHOD] [record=true] [env.KEY=VALUE ...]\n"
+    "usage: falcon-eval policy=<astar|orca|pretrained:NAME|PATH.pt> [dataset=NAME] [split=test] [seed=0] [num_envs=8]\n"
+    "                   [actions=sampled|argmax] [max_episodes=N] [out=DIR] [name=METHOD] [record=true]\n"
+    "                   [env.KEY=VALUE ...]\n"
 )
 
 
@@ -70,8 +73,8 @@ def parse_overrides(argv: list[str]) -> EvalCliConfig:
     try:
         cfg = OmegaConf.merge(schema, OmegaConf.from_dotlist(list(argv)))
         if OmegaConf.is_missing(cfg, "policy"):
-            raise FalconInputError("is required: astar | orca | the path of a policy checkpoint", path="falcon-eval",
-                                   field="policy")
+            raise FalconInputError("is required: astar | orca | pretrained:NAME | the path of a policy checkpoint",
+                                   path="falcon-eval", field="policy")
         return OmegaConf.to_object(cfg)
     except OmegaConfBaseException as err:
         key = getattr(err, "full_key", None) or "?"
@@ -84,7 +87,7 @@ def env_config(cfg: EvalCliConfig):
     from falcon.envs.config import EnvConfig
 
     names = {f.name for f in dataclasses.fields(EnvConfig)}
-    fixed = {"dataset", "split", "num_envs", "episode_order"}
+    fixed = {"dataset", "split", "num_envs", "episode_order", "max_episodes"}
     unknown = sorted(set(cfg.env) - names)
     if unknown:
         raise FalconInputError(f"unknown key(s) {unknown}; accepted: {sorted(names - fixed)}", path="falcon-eval",
@@ -94,11 +97,11 @@ def env_config(cfg: EvalCliConfig):
         raise FalconInputError(f"set {clash[0]} at the top level ({clash[0]}=...), not under env", path="falcon-eval",
                                field=f"env.{clash[0]}")
     return EnvConfig(dataset=cfg.dataset, split=cfg.split, num_envs=cfg.num_envs, episode_order="sequential",
-                     **cfg.env).validate()
+                     max_episodes=cfg.max_episodes, **cfg.env).validate()
 
 
 def default_out(cfg: EvalCliConfig) -> Path:
-    policy = cfg.policy if cfg.policy in ("astar", "orca") else Path(cfg.policy).stem
+    policy = cfg.policy if cfg.policy in ("astar", "orca") else Path(cfg.policy.replace(":", "-")).stem
     dataset = Path(cfg.dataset).name.removesuffix(".json.gz")
     return Path("outputs") / "eval" / f"{policy}_{dataset}_{cfg.split}_seed{cfg.seed}"
 
@@ -116,6 +119,9 @@ def run(cfg: EvalCliConfig, argv: list[str] | None = None) -> dict:
     check_policy_spec(cfg.policy)
     if cfg.num_envs < 1:
         raise FalconInputError(f"must be >= 1, got {cfg.num_envs}", path="falcon-eval", field="num_envs")
+    if cfg.actions not in ACTIONS:
+        raise FalconInputError(f"invalid value {cfg.actions!r}; accepted: {' | '.join(ACTIONS)}", path="falcon-eval",
+                               field="actions")
     if is_baseline(cfg.policy) and "resolution" not in cfg.env:
         # The oracle baselines never read the depth image: render the smallest one (metrics do not depend on it).
         cfg.env = {**cfg.env, "resolution": BASELINE_RESOLUTION}
@@ -134,12 +140,13 @@ def run(cfg: EvalCliConfig, argv: list[str] | None = None) -> dict:
         for transform in loaded.env_transforms:
             env.append_transform(transform)
         result = evaluate(env, loaded.module, num_episodes=cfg.max_episodes, record=cfg.record,
-                          progress=cfg.progress)
+                          progress=cfg.progress, actions=cfg.actions)
         seconds = time.perf_counter() - start
         meta = {
             "method": loaded.method, "policy": cfg.policy, "kind": loaded.kind, "dataset": cfg.dataset,
             "split": cfg.split, "seed": cfg.seed, "num_envs": cfg.num_envs, "num_episodes": len(result.records),
             "humans": env_cfg.humans, "env": dict(cfg.env), "seconds": round(seconds, 2), **loaded.meta,
+            "actions": "oracle" if is_baseline(cfg.policy) else cfg.actions,
             "command": "falcon-eval " + " ".join(argv or []),
         }
         summary = summarize(result.records, meta)

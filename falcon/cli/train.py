@@ -39,8 +39,12 @@ CONF_PACKAGE = "falcon.conf"
 CONF_DIR = Path(str(files(CONF_PACKAGE)))
 
 
+#: the end-of-run table's row names for the validation entries that are not the trained policy's
+ROW_LABELS = {"start": "start (init_from)", "astar": "A*", "orca": "ORCA"}
+
+
 def format_summary(summary: dict) -> str:
-    """The end-of-run table: validation metrics (percent) of the policy and the random baseline."""
+    """The end-of-run table: validation metrics (percent) of the policy and its comparisons (random, start, A*)."""
     lines = [f"{summary['name']} (seed {summary['seed']}): {summary['updates']} updates, {summary['frames']} frames, "
              f"{summary['fps']:.0f} frames/s, started from {summary['started_from']}"]
     rows = summary.get("validation") or {}
@@ -55,7 +59,7 @@ def format_summary(summary: dict) -> str:
     for name, metrics in rows.items():
         cells = [f"{100 * metrics[k]:.1f}" if k in metrics else "-" for k, _ in TABLE_COLUMNS]
         episodes = int(metrics.get("episodes", 0)) or "-"
-        lines.append(f"| {name} | {episodes} | " + " | ".join(cells) + " |")
+        lines.append(f"| {ROW_LABELS.get(name, name)} | {episodes} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 

@@ -32,6 +32,7 @@ class EnvConfig(SimConfig):
     pointnav_slack: float = _REWARD.slack  # r_slack, penalty per step (env_reward=pointnav only)
     pointnav_success: float = _REWARD.beta_success  # β_succ, reward on success (env_reward=pointnav only)
     extra: dict = field(default_factory=dict)  # forwarded to the dataset builder (sizes), see falcon/sim/episodes/datasets.py
+    max_episodes: int | None = None  # only the split's first N episodes (evaluation of a prefix: the rest is not prepared)
 
     def validate(self) -> EnvConfig:
         bad = invalid
@@ -39,4 +40,7 @@ class EnvConfig(SimConfig):
             raise bad("split", self.split, " | ".join(SPLITS))
         if self.env_reward not in ENV_REWARDS:
             raise bad("env_reward", self.env_reward, " | ".join(ENV_REWARDS))
+        if self.max_episodes is not None and (isinstance(self.max_episodes, bool) or not isinstance(self.max_episodes, int)
+                                              or self.max_episodes < 1):
+            raise bad("max_episodes", self.max_episodes, "an integer >= 1, or null (every episode of the split)")
         return super().validate()

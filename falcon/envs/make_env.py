@@ -49,6 +49,8 @@ def make_world(cfg: EnvConfig, robot: RobotConfig | None = None) -> SimWorld:
                                    path=path, field="env.scenes_dir")
         episodes = load_episodes(path, cfg.scenes_dir, scenes=scenes, navgrids=grids,
                                  navgrid_cell=NAVGRID_CELL, robot_radius=robot.radius)
+    if cfg.max_episodes is not None:  # a prefix: its scenes only, and only its episodes prepared
+        episodes = episodes[: cfg.max_episodes]
     scene_ids = sorted({e.scene_id for e in episodes})
     for sid in scene_ids:  # loaders fill the caches; build what a loader left out
         if sid not in grids:

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import yaml
 
+from falcon import pretrained
 from falcon.errors import FalconInputError
 
 log = logging.getLogger(__name__)
@@ -41,24 +42,37 @@ def is_baseline(spec: str) -> bool:
     return spec in BASELINES
 
 
+def checkpoint_file(spec: str) -> Path:
+    """The checkpoint file a learned policy spec names: a path, or a shipped ``pretrained:NAME`` start."""
+    return pretrained.checkpoint_path(spec) if pretrained.is_pretrained(spec) else Path(spec)
+
+
 def check_policy_spec(spec: str) -> None:
     """Fail early (before building any env) on a policy that is neither a baseline nor a checkpoint file."""
     if is_baseline(spec):
         return
+    if pretrained.is_pretrained(spec):
+        checkpoint_file(spec)  # (an unknown start: one line listing the shipped ones)
+        return
     path = Path(spec)
     if path.suffix != ".pt" or not path.is_file():
         raise FalconInputError(f"not a baseline and not a checkpoint file (*.pt) on disk; accepted: "
-                               f"{' | '.join(BASELINES)} or the path of a policy checkpoint", path=spec, field="policy")
+                               f"{' | '.join(BASELINES)}, {pretrained.PREFIX}NAME (a shipped start: "
+                               f"{', '.join(pretrained.names()) or 'none'}) or the path of a policy checkpoint",
+                               path=spec, field="policy")
 
 
 def checkpoint_env_hints(path: str | Path) -> dict:
     """Env settings a checkpoint was trained with, where they can be found (``resolution``).
 
-    Looked up in the training config stored in a full checkpoint, else in the
-    Hydra config of the run folder (``RUN/.hydra/config.yaml`` beside ``RUN/checkpoints/``).
+    Looked up in a shipped start's card, in the training config stored in a
+    full checkpoint, else in the Hydra config of the run folder
+    (``RUN/.hydra/config.yaml`` beside ``RUN/checkpoints/``).
     """
     import torch
 
+    if pretrained.is_pretrained(str(path)):
+        return {"resolution": int(pretrained.card(str(path)[len(pretrained.PREFIX):], field="policy")["resolution"])}
     path = Path(path)
     env = {}
     try:
@@ -93,6 +107,7 @@ def load_policy(spec: str, env, name: str | None = None, baseline_config=None) -
         return LoadedPolicy(policy, name or method, spec)
     from falcon.checkpoints import build_policy_from_checkpoint, load_policy_checkpoint
 
+    source, spec = spec, checkpoint_file(spec)
     payload = load_policy_checkpoint(spec)
     try:
         net = build_policy_from_checkpoint(spec, env.observation_spec, env.action_spec)
@@ -107,5 +122,5 @@ def load_policy(spec: str, env, name: str | None = None, baseline_config=None) -
     net.network.eval()
     return LoadedPolicy(net.policy, str(method), "checkpoint",
                         {"checkpoint": str(Path(spec).resolve()), "variant": payload["variant"].get("name"),
-                         "train_meta": meta},
+                         "train_meta": meta, **({"start": source} if source != str(spec) else {})},
                         env_transforms=[net.make_primer()])

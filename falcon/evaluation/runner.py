@@ -9,8 +9,9 @@ repeated episode meanwhile are ignored. The env writes the metrics itself
 (``keys.EPISODE_METRICS``, final at the step where ``done``), so the runner only
 reads them. With the same env seed and batch size, the same numbers come out.
 
-Learned policies run deterministically (the mode of the action distribution);
-oracle baselines are deterministic by construction.
+Learned policies act by :data:`DEFAULT_ACTIONS`: ``sampled`` draws each action
+from the policy's distribution (Habitat's evaluation, the paper's numbers),
+``argmax`` takes its mode; oracle baselines are deterministic by construction.
 """
 
 from __future__ import annotations
@@ -38,6 +39,13 @@ class EvalResult:
     tracks: dict[int, dict] | None = None
 
 
+#: how a learned policy acts in evaluation: a draw from its distribution, or its mode
+ACTIONS = ("sampled", "argmax")
+#: the default for falcon-eval and training's validation: Habitat evaluates with sampled actions, so the paper's
+#: numbers are sampled ones (measured on our starts: README "Evaluation convention")
+DEFAULT_ACTIONS = "sampled"
+
+
 def base_env_of(env):
     """The innermost env under any ``TransformedEnv`` layers."""
     while hasattr(env, "base_env"):
@@ -59,7 +67,7 @@ def _end_reason(terminated: bool, success: bool, human_collision: bool) -> str:
 
 
 def evaluate(env, policy, num_episodes: int | None = None, record: bool = False, progress: bool = True,
-             deterministic: bool = True) -> EvalResult:
+             actions: str = DEFAULT_ACTIONS) -> EvalResult:
     """Run ``policy`` on ``env`` until each of the first ``num_episodes`` episodes (all when None) ran once.
 
     Args:
@@ -69,8 +77,10 @@ def evaluate(env, policy, num_episodes: int | None = None, record: bool = False,
         num_episodes: how many episodes, from the first; ``None`` = every episode of the split.
         record: also keep robot and human tracks with a map crop (:mod:`falcon.evaluation.trajectories`).
         progress: show a tqdm bar.
-        deterministic: act with the mode of a learned policy's distribution.
+        actions: ``sampled`` (draw from a learned policy's distribution) or ``argmax`` (its mode).
     """
+    if actions not in ACTIONS:
+        raise FalconInputError(f"invalid value {actions!r}; accepted: {' | '.join(ACTIONS)}", field="actions")
     base = base_env_of(env)
     episodes = getattr(base, "episodes", None)
     sim_cfg = getattr(getattr(base, "sim", None), "cfg", None)
@@ -91,7 +101,7 @@ def evaluate(env, policy, num_episodes: int | None = None, record: bool = False,
     tracks: dict[int, dict] = {}
     ordinal = np.arange(b)  # the running count of the episode each row plays, in the env's hand-out order
     handed_out = b
-    exploration = ExplorationType.DETERMINISTIC if deterministic else ExplorationType.RANDOM
+    exploration = ExplorationType.DETERMINISTIC if actions == "argmax" else ExplorationType.RANDOM
     bar = tqdm(total=num_episodes, desc="episodes", unit="ep", disable=not progress, leave=False)
     with torch.no_grad(), set_exploration_type(exploration):
         td = env.reset()

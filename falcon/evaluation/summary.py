@@ -44,7 +44,9 @@ def format_summary(summary: dict) -> str:
     """A short Markdown table of one run: Table I columns in percent, then path length and steps."""
     meta, m = summary["meta"], summary["metrics"]
     n = m["success"]["n"]
-    head = f"{meta.get('method', '?')} on {meta.get('dataset', '?')}/{meta.get('split', '?')} (seed {meta.get('seed', '?')}, {n} episodes)"
+    actions = f", {meta['actions']} actions" if meta.get("actions") not in (None, "oracle") else ""
+    head = (f"{meta.get('method', '?')} on {meta.get('dataset', '?')}/{meta.get('split', '?')} "
+            f"(seed {meta.get('seed', '?')}, {n} episodes{actions})")
     cols = [title for _, title in TABLE_COLUMNS] + ["path (m)", "steps"]
     cells = [f"{100 * number(m[k]['mean']):.2f} ± {100 * number(m[k]['std']):.2f}" for k, _ in TABLE_COLUMNS]
     cells += [f"{number(m['path_length']['mean']):.2f}", f"{number(m['num_steps']['mean']):.1f}"]

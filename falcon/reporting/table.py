@@ -5,12 +5,14 @@ searched recursively for run folders. Runs are grouped into one block per
 dataset and split (``social-proc-home`` test first, then ``social-proc-hall``,
 the zero-shot set), methods as rows (A*, ORCA, then the others in the order
 given), Suc / SPL / STL / PSC / H-Coll in percent as mean ± std over seeds (the
-sample std of the per-seed means; 0 for one seed). Written as Markdown and CSV.
+sample std of the per-seed means; 0 for one seed), and how the method acted
+(``sampled`` or ``argmax`` for a learned policy, ``oracle`` for a baseline;
+one method's runs must share it). Written as Markdown and CSV.
 
 >>> runs = [RunScore("A*", "social-proc-home", "test", s, 50, {"success": v, "spl": v, "stl": v, "psc": 0.9,
 ...          "h_coll": 0.5}, "run") for s, v in ((0, 0.4), (1, 0.5))]
 >>> print(to_markdown(aggregate(runs)).splitlines()[-1])
-| A* | 45.00 ± 7.07 | 45.00 ± 7.07 | 45.00 ± 7.07 | 90.00 ± 0.00 | 50.00 ± 0.00 | 2 | 100 |
+| A* | 45.00 ± 7.07 | 45.00 ± 7.07 | 45.00 ± 7.07 | 90.00 ± 0.00 | 50.00 ± 0.00 | 2 | 100 | oracle |
 """
 
 from __future__ import annotations
@@ -51,6 +53,7 @@ class RunScore:
     episodes: int
     metrics: dict  # metric name -> mean over episodes
     source: str  # where it was read from
+    actions: str = "oracle"  # sampled | argmax (a learned policy's convention) | oracle (a baseline)
 
 
 @dataclass
@@ -59,6 +62,7 @@ class Cell:
     std: float  # percent, sample std over seeds
     seeds: int
     episodes: int  # summed over seeds
+    actions: str = "oracle"  # the method's evaluation convention
 
 
 def load_run_scores(paths) -> list[RunScore]:
@@ -90,8 +94,11 @@ def _score(path: Path) -> RunScore:
     if missing:
         raise FalconInputError(f"lacks metrics {missing}", path=path, field="metrics")
     dataset = Path(str(meta["dataset"])).name.removesuffix(".json.gz")
+    # (summaries written before falcon-eval had actions=: learned policies acted by argmax then)
+    actions = meta.get("actions") or ("argmax" if meta.get("kind") == "checkpoint" else "oracle")
     return RunScore(str(meta["method"]), dataset, str(meta["split"]), int(meta["seed"]),
-                    int(metrics["success"]["n"]), {k: number(metrics[k]["mean"]) for k, _ in TABLE_COLUMNS}, str(path))
+                    int(metrics["success"]["n"]), {k: number(metrics[k]["mean"]) for k, _ in TABLE_COLUMNS}, str(path),
+                    str(actions))
 
 
 def aggregate(runs: list[RunScore]) -> dict[tuple[str, str], dict[str, dict[str, Cell]]]:
@@ -116,11 +123,16 @@ def aggregate(runs: list[RunScore]) -> dict[tuple[str, str], dict[str, dict[str,
             group = [r for r in runs if (r.dataset, r.split) == block and r.method == method]
             if not group:
                 continue
+            conventions = sorted({r.actions for r in group})
+            if len(conventions) > 1:
+                raise FalconInputError(f"{method} on {block[0]}/{block[1]} mixes runs evaluated with {conventions} "
+                                       "actions; tabulate one convention (falcon-eval actions=...) per method",
+                                       path=group[0].source, field="meta.actions")
             cells = {}
             for metric, _ in TABLE_COLUMNS:
                 v = 100.0 * np.array([r.metrics[metric] for r in group])
                 cells[metric] = Cell(float(v.mean()), float(v.std(ddof=1)) if len(v) > 1 else 0.0, len(group),
-                                     sum(r.episodes for r in group))
+                                     sum(r.episodes for r in group), conventions[0])
             rows[method] = cells
         table[block] = rows
     return table
@@ -139,7 +151,7 @@ def block_title(dataset: str, split: str) -> str:
 def to_markdown(table: dict) -> str:
     """One Markdown table per block, under a ``###`` heading."""
     lines = []
-    head = ["Method"] + [title for _, title in TABLE_COLUMNS] + ["seeds", "episodes"]
+    head = ["Method"] + [title for _, title in TABLE_COLUMNS] + ["seeds", "episodes", "actions"]
     for (dataset, split), rows in table.items():
         if lines:
             lines.append("")
@@ -147,7 +159,8 @@ def to_markdown(table: dict) -> str:
         for method, cells in rows.items():
             first = next(iter(cells.values()))
             vals = [f"{cells[m].mean:.2f} ± {cells[m].std:.2f}" for m, _ in TABLE_COLUMNS]
-            lines.append("| " + " | ".join([method] + vals + [str(first.seeds), str(first.episodes)]) + " |")
+            lines.append("| " + " | ".join([method] + vals + [str(first.seeds), str(first.episodes), first.actions])
+                         + " |")
     return "\n".join(lines)
 
 
@@ -155,12 +168,12 @@ def to_csv(table: dict) -> str:
     """One row per (block, method): dataset, split, method, seeds, episodes, then each metric's mean and std (%)."""
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["dataset", "split", "method", "seeds", "episodes"]
+    w.writerow(["dataset", "split", "method", "seeds", "episodes", "actions"]
                + [f"{m}_{part}" for m, _ in TABLE_COLUMNS for part in ("mean", "std")])
     for (dataset, split), rows in table.items():
         for method, cells in rows.items():
             first = next(iter(cells.values()))
-            w.writerow([dataset, split, method, first.seeds, first.episodes]
+            w.writerow([dataset, split, method, first.seeds, first.episodes, first.actions]
                        + [f"{v:.4f}" for m, _ in TABLE_COLUMNS for v in (cells[m].mean, cells[m].std)])
     return buf.getvalue()
 

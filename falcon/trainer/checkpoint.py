@@ -27,6 +27,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from falcon import pretrained
 from falcon.atomic import torch_save as atomic_torch_save
 from falcon.checkpoints import (FULL_FORMAT, first_mismatch, load_policy_checkpoint, load_state_dict_exactly,
                                 policy_payload, read_checkpoint)
@@ -37,6 +38,25 @@ log = logging.getLogger(__name__)
 _FULL_RE = re.compile(r"^full_(\d{6,})\.pt$")
 _FULL_ENTRIES = ("policy", "aux_heads", "optimizer", "rng", "counters")
 MIN_KEEP_FULL = 2  # full checkpoints kept at least: a corrupt newest one falls back to the one before
+
+
+def start_checkpoint(cfg) -> str | Path | None:
+    """The policy checkpoint ``cfg.init_from`` names (a path or a shipped ``pretrained:`` start), or None.
+
+    ``pretrained:auto`` gives the shipped start of the run's model and
+    ``env.resolution``, or None when there is none.
+    """
+    if not pretrained.is_pretrained(cfg.init_from):
+        return cfg.init_from
+    return pretrained.resolve(cfg.init_from, cfg.model.variant, cfg.env.resolution, cfg.model.overrides)[1]
+
+
+def scratch_reason(cfg) -> str:
+    """Why a run with this ``init_from`` starts from scratch, as a clause for the log line ("" when not asked for a start)."""
+    if not pretrained.is_pretrained(cfg.init_from):
+        return ""
+    return (f": no shipped start is {pretrained.describe(cfg.model.variant, cfg.env.resolution, cfg.model.overrides)} "
+            f"(shipped: {', '.join(pretrained.names()) or 'none'})")
 
 
 def init_policy_from(net, path: str | os.PathLike, reset_critic: bool = True) -> dict:

@@ -22,10 +22,12 @@ from typing import Any
 
 from omegaconf import MISSING, DictConfig, OmegaConf
 
+from falcon import pretrained
 from falcon.auxiliary.config import AuxConfig
 from falcon.envs.config import EnvConfig
 from falcon.envs.transforms.stack import RewardConfig
 from falcon.errors import FalconInputError
+from falcon.evaluation.runner import DEFAULT_ACTIONS
 from falcon.losses.socialnav_ppo import PPOCoefficients
 from falcon.trainer.imitation_config import ImitationConfig, validate_imitation
 
@@ -47,6 +49,10 @@ class ModelConfig:
     channels_last_pool: bool = True  # the ResNet stem's max-pool in channels-last memory, same function (falcon/modules/resnet.py)
 
 
+#: what validation can score beside the trained policy: the policy init_from loaded, the oracle baselines
+VALIDATION_BASELINES = ("start", "astar", "orca")
+
+
 @dataclass
 class ValidationConfig:
     """Episodes scored on a held-out split at the end of training (SPEC §8 metrics)."""
@@ -55,8 +61,9 @@ class ValidationConfig:
     split: str = "val"  # dataset split of the validation episodes
     num_envs: int = 4  # sub-environments of the validation env
     humans: bool | None = None  # None: as env.humans; false scores human-free episodes
-    deterministic: bool = False  # true: greedy (argmax) actions; false: sampled, as in training
+    deterministic: bool = DEFAULT_ACTIONS == "argmax"  # true: greedy (argmax) actions; false: sampled (Habitat's, falcon-eval's)
     random_baseline: bool = True  # also score a uniformly random policy on the same episodes
+    baselines: list = field(default_factory=list)  # also score these on the same episodes: start (init_from's policy) | astar | orca
 
 
 @dataclass
@@ -130,7 +137,7 @@ class TrainConfig:
     algorithm: str = "ppo"  # ppo (RL) | dagger (imitation of the A* oracle, the imitation section)
     resume: bool = False  # continue from the newest full checkpoint in this run's dir
     resume_allow_changes: list = field(default_factory=list)  # with resume: config keys (or sections) that may differ from the saved run's, e.g. [trainer.lr]
-    init_from: str | None = None  # policy checkpoint to start from (e.g. the PointNav pretraining's policy_final.pt)
+    init_from: str | None = None  # policy checkpoint to start from: a path, pretrained:NAME (falcon/pretrained/) or pretrained:auto
     reset_critic: bool = True  # with init_from: keep a fresh critic head (the release resets it)
     env: EnvConfig = field(default_factory=EnvConfig)  # the SocialNav env (falcon/envs/config.py)
     reward: RewardConfig = field(default_factory=RewardConfig)  # SPEC §4 weights (falcon/envs/transforms/reward_config.py)
@@ -274,6 +281,11 @@ def validate_config(cfg: TrainConfig) -> TrainConfig:
     if not isinstance(v.episodes, int) or v.episodes < 0:
         raise _bad("trainer.validation.episodes", v.episodes, "an integer >= 0 (0 = skip)")
     _positive_int("trainer.validation.num_envs", v.num_envs)
+    unknown = [b for b in v.baselines if b not in VALIDATION_BASELINES] if isinstance(v.baselines, list) else [v.baselines]
+    if unknown:
+        raise _bad("trainer.validation.baselines", unknown[0], f"a list of {' | '.join(VALIDATION_BASELINES)}")
+    if "start" in v.baselines and cfg.init_from is None:
+        raise _bad("trainer.validation.baselines", "start", "start only with init_from set (the policy the run starts from)")
     if cfg.logger.backend not in LOGGER_BACKENDS:
         raise _bad("logger.backend", cfg.logger.backend, " | ".join(LOGGER_BACKENDS))
     package = LOGGER_BACKENDS[cfg.logger.backend]
@@ -295,6 +307,10 @@ def validate_config(cfg: TrainConfig) -> TrainConfig:
     allowed = cfg.resume_allow_changes
     if not isinstance(allowed, list) or not all(isinstance(k, str) and is_config_key(cfg, k) for k in allowed):
         raise _bad("resume_allow_changes", allowed, "a list of config keys or sections, e.g. [trainer.lr, env]")
-    if cfg.init_from is not None and not Path(cfg.init_from).is_file():
-        raise _bad("init_from", cfg.init_from, "the path of an existing policy checkpoint (policy_*.pt), or null")
+    if pretrained.is_pretrained(cfg.init_from):  # a shipped start: known, and of this run's model shape
+        pretrained.resolve(cfg.init_from, cfg.model.variant, cfg.env.resolution, cfg.model.overrides)
+    elif cfg.init_from is not None and not Path(cfg.init_from).is_file():
+        raise _bad("init_from", cfg.init_from, "the path of an existing policy checkpoint (policy_*.pt), "
+                   f"{pretrained.PREFIX}NAME (a shipped start: {', '.join(pretrained.names()) or 'none'}), "
+                   f"{pretrained.PREFIX}{pretrained.AUTO}, or null")
     return cfg

@@ -64,7 +64,8 @@ from falcon.trainer.advantage import ADVANTAGE, VALUE_TARGET, compute_gae
 from falcon.trainer.allocator import reuse_freed_memory
 from falcon.trainer.build import EnvFactory, build_training, config_summary
 from falcon.trainer.callbacks import BatchCallback, close_callbacks, make_viz_callback
-from falcon.trainer.checkpoint import CheckpointDir, init_policy_from, restore_full_checkpoint, save_full_checkpoint
+from falcon.trainer.checkpoint import (CheckpointDir, init_policy_from, restore_full_checkpoint, save_full_checkpoint,
+                                      scratch_reason, start_checkpoint)
 from falcon.trainer.collection import CollectorFailure, make_collection
 from falcon.trainer.collection.overlap import OverlappedCollection, learner_threads
 from falcon.trainer.config import TrainConfig, validate_config
@@ -163,9 +164,12 @@ class PPOTrainer:
             self.started_from = f"resume:{resume_from}"
             self._saved_update = self.update  # (its file was just read back)
             log.info("resumed from %s at update %d (%d frames)", resume_from, self.update, self.frames)
-        elif cfg.init_from is not None:
-            init_policy_from(self.net, cfg.init_from, reset_critic=cfg.reset_critic)
-            self.started_from = f"init_from:{cfg.init_from}"
+        elif (start := start_checkpoint(cfg)) is not None:
+            init_policy_from(self.net, start, reset_critic=cfg.reset_critic)
+            self.started_from = f"init_from:{cfg.init_from}" + (f" ({start})" if start != cfg.init_from else "")
+        elif cfg.env.humans:  # SocialNav from scratch: the paper fine-tunes a PointNav policy (SPEC §7)
+            log.warning("the policy starts from scratch (random initialisation)%s; the paper fine-tunes a PointNav "
+                        "start (init_from=pretrained:NAME or a policy checkpoint)", scratch_reason(cfg))
         else:
             log.info("no init_from checkpoint: the policy starts from scratch (random initialisation)")
         self.callbacks: list[BatchCallback] = []

@@ -3,8 +3,9 @@
 :func:`score_policy` runs a policy over the first episodes of a split, each
 once (:func:`falcon.evaluation.runner.evaluate`), and averages their SPEC §8
 metrics. The trainer scores its policy and, for
-comparison, a uniformly random policy on the same validation episodes (the
-quickstart's "it learned" check), then writes ``summary.json``.
+comparison, a uniformly random policy and ``trainer.validation.baselines``
+(the policy it started from, A*, ORCA) on the same validation episodes (the
+quickstart's table), then writes ``summary.json``.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from torchrl.envs import EnvBase
 
 from falcon import keys
 from falcon.runfiles import TABLE_METRICS, read_metrics
+from falcon.trainer.checkpoint import start_checkpoint
 
 log = logging.getLogger(__name__)
 
@@ -55,15 +57,35 @@ def score_policy(env: EnvBase, policy, episodes: int, *, deterministic: bool = F
     if listed is not None and episodes > len(listed):
         log.warning("%s: the split holds %d episodes (< %d asked): scoring them all", desc, len(listed), episodes)
         episodes = len(listed)
-    records = evaluate(env, policy, episodes, record=False, progress=progress, deterministic=deterministic).records
+    records = evaluate(env, policy, episodes, record=False, progress=progress,
+                       actions="argmax" if deterministic else "sampled").records
     names = [n for n in keys.METRIC_NAMES if n != "episode_index" and records and n in records[0]]
     out = {name: float(np.mean([r[name] for r in records])) for name in names}
     out["episodes"] = float(len(records))
     return out
 
 
+def _comparison_policy(name: str, env, trainer):
+    """The policy a validation row ``name`` scores beside the trained one (``random`` or a ``validation.baselines`` entry).
+
+    ``start`` is the policy ``init_from`` loaded, rebuilt from its file (the
+    trained network shares its architecture, so the env's primer serves both).
+    """
+    if name == "random":
+        return RandomPolicy(env.action_spec)
+    if name == "start":
+        from falcon.checkpoints import build_policy_from_checkpoint
+
+        start = build_policy_from_checkpoint(start_checkpoint(trainer.cfg), env.observation_spec, env.action_spec)
+        start.network.eval()
+        return start.policy
+    from falcon.evaluation.policies import load_policy
+
+    return load_policy(name, env).module
+
+
 def validate(trainer) -> dict[str, dict[str, float]]:
-    """Scores the trained policy (and a random one) on ``trainer.validation`` episodes; {} when disabled."""
+    """Scores the trained policy (and a random one, and ``validation.baselines``) on the same episodes; {} when disabled."""
     from falcon.trainer.build import build_env, with_policy_transforms
 
     cfg = trainer.cfg
@@ -71,16 +93,19 @@ def validate(trainer) -> dict[str, dict[str, float]]:
     if v.episodes == 0:
         return {}
     env_cfg = dataclasses.replace(cfg.env, split=v.split, num_envs=v.num_envs, episode_order="sequential",
-                                  humans=cfg.env.humans if v.humans is None else v.humans)
+                                  humans=cfg.env.humans if v.humans is None else v.humans, max_episodes=v.episodes)
     results = {}
     policies = {"policy": trainer.net.policy}
     if v.random_baseline:
         policies["random"] = None
+    if "start" in v.baselines and start_checkpoint(cfg) is None:  # pretrained:auto found no start of this shape
+        log.info("validation: no start row, the run began from scratch")
+    policies.update({name: None for name in v.baselines if name != "start" or start_checkpoint(cfg) is not None})
     device = torch.device(cfg.trainer.device)
     for name, policy in policies.items():
         env = with_policy_transforms(build_env(env_cfg, cfg.reward, cfg.seed, trainer.env_factory), trainer.net)
         if policy is None:
-            policy = RandomPolicy(env.action_spec)
+            policy = _comparison_policy(name, env, trainer)
         elif device.type != "cpu":  # the env steps on the CPU, the network lives on the GPU
             policy = _on_device(policy, device)
         was_training = trainer.net.network.training

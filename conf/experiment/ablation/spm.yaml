@@ -1,11 +1,12 @@
 # @package _global_
 # A SPEC Table II row (its label below): R_pointnav + all three SPM heads.
-# Fine-tune from the PointNav pretraining as in the paper (SPEC §7):
+# Fine-tunes a PointNav start as in the paper (SPEC §7): the shipped one by default, or your own:
 #   falcon-train experiment=ablation/spm init_from=outputs/pointnav_pretrain/seed0/checkpoints/policy_final.pt
 defaults:
   - override /reward: pointnav
   - override /aux: spm
 
+init_from: pretrained:auto  # the shipped PointNav start of this model and env.resolution (the paper fine-tunes one, SPEC §7)
 name: ablation_spm  # names the run dir
 label: "Count+Pos+Traj"  # its row in falcon-report ablation (SPEC Table II)
 table_row: 6  # the row's place in Table II

@@ -9,10 +9,25 @@ social-proc-hall    test             procedural ``hall`` scenes plus the Skoklos
                                      map (the role of Social-MP3D: zero-shot tests)
 ==================  ===============  ==============================================
 
-Default sizes (small, for CPU training): train 8 scenes x 50 episodes, val
-2 x 25, test 4 x 25; hall test 3 hall scenes + the castle, 25 episodes each.
-``num_scenes`` / ``episodes_per_scene`` override them. Each split uses its own
-scene seeds (disjoint across splits), derived from ``seed``.
+Default sizes: train 8 scenes x 50 episodes (small, for CPU training); val
+8 x 25 = 200 and test 20 x 25 = 500, so that a success rate's 95 % interval is
+about +-7 and +-4.4 points; hall test 11 hall scenes + the castle, 25 episodes
+each = 300 (+-5.6 points). ``num_scenes`` / ``episodes_per_scene`` override
+them. Each split uses its own scene seeds (disjoint across splits), derived
+from ``seed``; the first scenes of a larger split are those of a smaller one.
+A first use builds a default split in about 15 s on one core.
+
+The zero-shot hall set is calibrated to be at least as hard for A* (blind to
+humans) as the home test set, as in the paper (A* 43.85 % on Social-MP3D vs
+46.14 % on Social-HM3D). Open halls with 4-6 humans spread over 200-400 m²
+were much easier (A* 70 % vs 44 % at home), so hall scenes are generator
+version 2 (two or three halls joined by ordinary doors, filled with rows of
+stands along aisles where a robot and a human barely pass each other, see
+:mod:`falcon.sim.scenes.aisles`) and the hall split samples episodes over
+twice the home geodesic range, 6-24 m (``SplitSpec.sampler``; a caller's
+``sampler`` option still wins). The number of humans per navigable area is
+SPEC §3's rule for both datasets; the castle scene is unchanged. The measured
+A* rates are in docs/datasets.md.
 
 The cache lives in ``root``, else ``$FALCON_DATA_DIR``, else
 ``~/.cache/falcon-socialnav``::
@@ -70,16 +85,19 @@ class SplitSpec:
     num_scenes: int  # procedural scenes
     episodes_per_scene: int
     castle: bool = False  # add the castle map as one more scene
+    sampler: dict = field(default_factory=dict)  # EpisodeSamplerConfig fields this split changes (a caller's sampler option wins)
 
 
 BUILTIN: dict[str, dict[str, SplitSpec]] = {
     "social-proc-home": {
         "train": SplitSpec(("home", "office"), 8, 50),
-        "val": SplitSpec(("home", "office"), 2, 25),
-        "test": SplitSpec(("home", "office"), 4, 25),
+        "val": SplitSpec(("home", "office"), 8, 25),  # 200 episodes
+        "test": SplitSpec(("home", "office"), 20, 25),  # 500 episodes
     },
     "social-proc-hall": {
-        "test": SplitSpec(("hall",), 3, 25, castle=True),
+        # 300 episodes. Aisled halls (generator 2) and twice the home geodesic range, so that A* does no
+        # better here than at home (the paper's Social-MP3D vs Social-HM3D); the humans per area stay SPEC §3's.
+        "test": SplitSpec(("hall",), 11, 25, castle=True, sampler={"min_geodesic": 6.0, "max_geodesic": 24.0}),
     },
 }
 _SPLIT_ORDER = ("train", "val", "test")
@@ -117,8 +135,9 @@ class DatasetOptions:
         if unknown:
             raise bad(f"sampler.{unknown[0]}", self.sampler[unknown[0]], "one of " + ", ".join(sorted(names)))
 
-    def sampler_config(self) -> EpisodeSamplerConfig:
-        kw = dict(self.sampler)
+    def sampler_config(self, defaults: dict | None = None) -> EpisodeSamplerConfig:
+        """The sampler settings: EpisodeSamplerConfig's, then the split's ``defaults``, then ``sampler``."""
+        kw = {**(defaults or {}), **self.sampler}
         if isinstance(kw.get("population"), dict):
             kw["population"] = PopulationBins(**kw["population"])
         return EpisodeSamplerConfig(**kw)
@@ -209,15 +228,24 @@ def _split_plan(name: str, split: str, opts: DatasetOptions) -> dict:
     plan = {
         "dataset": name,
         "split": split,
-        "versions": {"datasets": DATASETS_VERSION, "procedural": procedural.GENERATOR_VERSION},
+        "versions": {"datasets": DATASETS_VERSION, "procedural": _generator_version(spec.families)},
         "seed": opts.seed,
         "scenes": scenes,
         "episodes_per_scene": per_scene,
         "navgrid_cell": opts.navgrid_cell,
         "robot_radius": opts.robot_radius,
-        "sampler": dataclasses.asdict(opts.sampler_config()),
+        "sampler": dataclasses.asdict(opts.sampler_config(spec.sampler)),
     }
     return json.loads(json.dumps(plan))  # as it reads back from the manifest (tuples become lists)
+
+
+def _generator_version(families: tuple[str, ...]) -> int | dict:
+    """The split's scene generator version: one int when its families share it, else one per family.
+
+    An int keeps the manifests of splits whose families never changed (home and office, at 1) as they were.
+    """
+    versions = {f: procedural.GENERATOR_VERSIONS[f] for f in families}
+    return next(iter(versions.values())) if len(set(versions.values())) == 1 else versions
 
 
 def _castle_map(opts: DatasetOptions) -> Path:
@@ -232,7 +260,7 @@ def _castle_map(opts: DatasetOptions) -> Path:
 
 def _build(name: str, split: str, plan: dict, opts: DatasetOptions, scene_root: Path, episodes_path: Path) -> None:
     """Generate the split's scenes and episodes into the cache."""
-    sampler = opts.sampler_config()
+    sampler = opts.sampler_config(BUILTIN[name][split].sampler)
     scenes, episodes = {}, []
     log.info("%s/%s: building %d scenes x %d episodes in %s", name, split, len(plan["scenes"]),
              plan["episodes_per_scene"], scene_root.parent)

@@ -3,8 +3,10 @@
 A scene is a floor plan (:mod:`falcon.sim.scenes.layout`) turned into boxes: a floor
 slab, a ceiling, walls 2.5-3.0 m high with door openings >= 0.9 m and lintels,
 columns (halls) and furniture boxes of varied height (some under 0.5 m, which a
-camera at 1.25 m sees only when looking down). Boxes keep the triangle count
-low for the ray-cast depth camera.
+camera at 1.25 m sees only when looking down). Halls are two or three large
+rooms joined by ordinary doors and filled with rows of stands along narrow
+aisles (:mod:`falcon.sim.scenes.aisles`). Boxes keep the triangle count low
+for the ray-cast depth camera.
 
 Every scene is one connected navigable island for a 0.25 m robot: the plan is
 connected by construction, furniture keeps door zones clear and keeps 0.6 m
@@ -25,6 +27,7 @@ import numpy as np
 import trimesh
 
 from falcon.atomic import write_bytes
+from falcon.sim.scenes.aisles import aisle_rows
 from falcon.sim.scenes.layout import Plan, Rect, bsp_plan, office_plan
 from falcon.sim.navigation.navgrid import build_navgrid
 from falcon.sim.scenes.boxes import boxes_mesh
@@ -34,7 +37,8 @@ from falcon.errors import FalconInputError
 log = logging.getLogger(__name__)
 
 FAMILIES = ("home", "office", "hall")
-GENERATOR_VERSION = 1
+# Bump a family's version when its scenes change; it seeds the family's generator. hall 2: aisles of stands.
+GENERATOR_VERSIONS = {"home": 1, "office": 1, "hall": 2}
 WALL_THICKNESS = 0.12  # m
 DOOR_HEIGHT = 2.1  # m, lintel bottom (above the robot's 1.5 m)
 FURNITURE_GAP = 0.6  # m between furniture items: > robot diameter plus a cell
@@ -86,7 +90,7 @@ def generate_scene(family: str, seed: int, check_connected: bool = True) -> Scen
         "rooms": len(plan.rooms),
         "doors": sum(len(w.doors) for w in plan.walls),
         "wall_height_m": layout.wall_height,
-        "generator_version": GENERATOR_VERSION,
+        "generator_version": GENERATOR_VERSIONS[family],
     }
     name = f"{family}_{int(seed):05d}"
     scene = _assemble(name, layout, meta)
@@ -111,10 +115,11 @@ def generate_layout(family: str, seed: int) -> Layout:
         raise FalconInputError(f"unknown scene family {family!r}; accepted: {', '.join(FAMILIES)}", field="family")
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise FalconInputError(f"seed must be a non-negative integer, got {seed!r}", field="seed")
-    rng = np.random.default_rng([int(seed), FAMILIES.index(family), GENERATOR_VERSION])
+    rng = np.random.default_rng([int(seed), FAMILIES.index(family), GENERATOR_VERSIONS[family]])
     wall_height = float(np.round(rng.uniform(2.5, 3.0), 2))
     plan, columns, n_items, clusters = _plan(family, rng)
-    items = _furnish(rng, family, plan, columns, n_items, clusters)
+    rows = _hall_rows(rng, plan, columns) if family == "hall" else []
+    items = _furnish(rng, family, plan, columns, n_items, clusters, placed=rows)
     return Layout(plan, columns, items, wall_height)
 
 
@@ -139,8 +144,9 @@ def _plan(family: str, rng: np.random.Generator):
     area = rng.uniform(150.0, 500.0)
     aspect = rng.uniform(1.0, 1.8)
     w = np.sqrt(area * aspect)
-    n_rooms = int(rng.integers(1, 4))
-    plan = bsp_plan(rng, _snap(w), _snap(area / w), n_rooms, min_side=7.0, door_width=float(rng.uniform(1.6, 2.4)),
+    # Two or three halls behind ordinary doors: bottlenecks the robot and the humans share (generator 2).
+    n_rooms = int(rng.integers(2, 4))
+    plan = bsp_plan(rng, _snap(w), _snap(area / w), n_rooms, min_side=7.0, door_width=float(rng.uniform(0.9, 1.2)),
                     thickness=t)
     columns = []
     spacing = rng.uniform(4.0, 6.0)
@@ -165,11 +171,17 @@ def _overlap(a: Rect, b: Rect, gap: float = 0.0) -> bool:
     return a[0] < b[2] + gap and b[0] < a[2] + gap and a[1] < b[3] + gap and b[1] < a[3] + gap
 
 
-def _furnish(rng, family, plan: Plan, columns, n_items, clusters) -> list[tuple[Rect, float]]:
-    """Furniture footprints and heights: ``[(rect, height), ...]``."""
+def _hall_rows(rng, plan: Plan, columns) -> list[tuple[Rect, float]]:
+    """Rows of stands with narrow aisles in every hall room, clear of doors and columns."""
+    keep_clear = plan.door_zones(DOOR_ZONE_DEPTH, 0.3) + list(columns)
+    return [row for room in plan.rooms for row in aisle_rows(rng, room, keep_clear, gap=FURNITURE_GAP)]
+
+
+def _furnish(rng, family, plan: Plan, columns, n_items, clusters, placed=()) -> list[tuple[Rect, float]]:
+    """Furniture footprints and heights, after the ``placed`` ones: ``[(rect, height), ...]``."""
     catalogue = _CATALOGUE[family]
     zones = plan.door_zones(DOOR_ZONE_DEPTH, 0.3) + plan.corridors
-    placed: list[tuple[Rect, float]] = []
+    placed: list[tuple[Rect, float]] = list(placed)
     blockers = [(c, 0.0) for c in columns]
     for room in plan.rooms:
         room_area = (room[2] - room[0]) * (room[3] - room[1])
