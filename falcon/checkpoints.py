@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import re
 from pathlib import Path
 
 import torch
@@ -30,6 +31,13 @@ from falcon.errors import FalconInputError
 
 POLICY_FORMAT = "falcon-policy/1"
 FULL_FORMAT = "falcon-full/1"
+#: the file of the policy saved after update U: ``policy_UUUUUU.pt`` (its group 1 is U); also ``policy_final.pt``
+POLICY_FILE = re.compile(r"^policy_(\d{6,})\.pt$")
+
+
+def policy_file_name(update: int | str) -> str:
+    """``policy_000050.pt`` for update 50, ``policy_final.pt`` for ``"final"``."""
+    return f"policy_{update:06d}.pt" if isinstance(update, int) else f"policy_{update}.pt"
 
 
 def read_checkpoint(path: str | os.PathLike, accepted: tuple[str, ...], what: str) -> dict:

@@ -30,7 +30,7 @@ from omegaconf.errors import OmegaConfBaseException
 
 from falcon.cli.out_folder import writable_folder, write_failed
 from falcon.errors import FalconInputError
-from falcon.evaluation.runner import ACTIONS, DEFAULT_ACTIONS
+from falcon.evaluation.runner import DEFAULT_ACTIONS, check_actions
 
 log = logging.getLogger("falcon.eval")
 
@@ -119,9 +119,7 @@ def run(cfg: EvalCliConfig, argv: list[str] | None = None) -> dict:
     check_policy_spec(cfg.policy)
     if cfg.num_envs < 1:
         raise FalconInputError(f"must be >= 1, got {cfg.num_envs}", path="falcon-eval", field="num_envs")
-    if cfg.actions not in ACTIONS:
-        raise FalconInputError(f"invalid value {cfg.actions!r}; accepted: {' | '.join(ACTIONS)}", path="falcon-eval",
-                               field="actions")
+    check_actions(cfg.actions, path="falcon-eval")
     if is_baseline(cfg.policy) and "resolution" not in cfg.env:
         # The oracle baselines never read the depth image: render the smallest one (metrics do not depend on it).
         cfg.env = {**cfg.env, "resolution": BASELINE_RESOLUTION}

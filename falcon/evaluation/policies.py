@@ -72,7 +72,7 @@ def checkpoint_env_hints(path: str | Path) -> dict:
     import torch
 
     if pretrained.is_pretrained(str(path)):
-        return {"resolution": int(pretrained.card(str(path)[len(pretrained.PREFIX):], field="policy")["resolution"])}
+        return {"resolution": int(pretrained.card(pretrained.name_of(str(path)), field="policy")["resolution"])}
     path = Path(path)
     env = {}
     try:

@@ -46,6 +46,12 @@ ACTIONS = ("sampled", "argmax")
 DEFAULT_ACTIONS = "sampled"
 
 
+def check_actions(actions: str, path: str | None = None) -> None:
+    """One :class:`FalconInputError` line unless ``actions`` is one of :data:`ACTIONS`."""
+    if actions not in ACTIONS:
+        raise FalconInputError(f"invalid value {actions!r}; accepted: {' | '.join(ACTIONS)}", path=path, field="actions")
+
+
 def base_env_of(env):
     """The innermost env under any ``TransformedEnv`` layers."""
     while hasattr(env, "base_env"):
@@ -79,8 +85,7 @@ def evaluate(env, policy, num_episodes: int | None = None, record: bool = False,
         progress: show a tqdm bar.
         actions: ``sampled`` (draw from a learned policy's distribution) or ``argmax`` (its mode).
     """
-    if actions not in ACTIONS:
-        raise FalconInputError(f"invalid value {actions!r}; accepted: {' | '.join(ACTIONS)}", field="actions")
+    check_actions(actions)
     base = base_env_of(env)
     episodes = getattr(base, "episodes", None)
     sim_cfg = getattr(getattr(base, "sim", None), "cfg", None)

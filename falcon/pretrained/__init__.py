@@ -35,6 +35,11 @@ def is_pretrained(spec: object) -> bool:
     return isinstance(spec, str) and spec.startswith(PREFIX)
 
 
+def name_of(spec: str) -> str:
+    """``pretrained:NAME`` -> ``NAME``."""
+    return spec[len(PREFIX):]
+
+
 def names(folder: Path | None = None) -> list[str]:
     """The shipped starts: every ``NAME.json`` card with its ``NAME.pt`` beside it, sorted."""
     folder = folder or FOLDER
@@ -61,7 +66,7 @@ def card(name: str, folder: Path | None = None, *, field: str = "init_from") -> 
 
 def checkpoint_path(spec: str, folder: Path | None = None, *, field: str = "policy") -> Path:
     """The policy checkpoint of ``pretrained:NAME`` (its card checked first)."""
-    name = spec[len(PREFIX):]
+    name = name_of(spec)
     card(name, folder, field=field)
     return (folder or FOLDER) / f"{name}.pt"
 
@@ -91,7 +96,7 @@ def resolve(spec: str, model: str, resolution: int, overrides: dict | None = Non
     another model or resolution is one :class:`FalconInputError` line naming both shapes.
     """
     folder = folder or FOLDER
-    name = spec[len(PREFIX):]
+    name = name_of(spec)
     if name == AUTO:
         found = matching(model, resolution, overrides, folder)
         return (found, folder / f"{found}.pt") if found else (None, None)

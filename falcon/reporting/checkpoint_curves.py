@@ -11,7 +11,6 @@ not the files' dates); :func:`plot_curves` draws the scores of those policies
 from __future__ import annotations
 
 import io
-import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -21,10 +20,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 from falcon.atomic import write_bytes as atomic_write_bytes  # noqa: E402
+from falcon.checkpoints import POLICY_FILE  # noqa: E402
 from falcon.errors import FalconInputError  # noqa: E402
 from falcon.runfiles import read_metrics  # noqa: E402
-
-_POLICY_RE = re.compile(r"^policy_(\d{6,})\.pt$")
 
 
 @dataclass(frozen=True)
@@ -54,7 +52,7 @@ def run_checkpoints(run_dir: str | Path) -> list[SavedPolicy]:
         frames_at[int(row["update"])], wall_at[int(row["update"])] = frames, wall
     out = []
     for path in sorted((run_dir / "checkpoints").glob("policy_*.pt")):
-        match = _POLICY_RE.match(path.name)
+        match = POLICY_FILE.match(path.name)
         if match and int(match.group(1)) in frames_at:
             update = int(match.group(1))
             out.append(SavedPolicy(path, update, frames_at[update], wall_at[update]))

@@ -30,7 +30,7 @@ from torch import nn
 from falcon import pretrained
 from falcon.atomic import torch_save as atomic_torch_save
 from falcon.checkpoints import (FULL_FORMAT, first_mismatch, load_policy_checkpoint, load_state_dict_exactly,
-                                policy_payload, read_checkpoint)
+                                policy_file_name, policy_payload, read_checkpoint)
 from falcon.errors import FalconInputError
 
 log = logging.getLogger(__name__)
@@ -189,7 +189,7 @@ class CheckpointDir:
         self.keep_full = keep_full
 
     def policy_path(self, update: int | str) -> Path:
-        return self.root / (f"policy_{update:06d}.pt" if isinstance(update, int) else f"policy_{update}.pt")
+        return self.root / policy_file_name(update)
 
     def full_path(self, update: int) -> Path:
         return self.root / f"full_{update:06d}.pt"

@@ -71,17 +71,11 @@ def _comparison_policy(name: str, env, trainer):
     ``start`` is the policy ``init_from`` loaded, rebuilt from its file (the
     trained network shares its architecture, so the env's primer serves both).
     """
-    if name == "random":
-        return RandomPolicy(env.action_spec)
-    if name == "start":
-        from falcon.checkpoints import build_policy_from_checkpoint
-
-        start = build_policy_from_checkpoint(start_checkpoint(trainer.cfg), env.observation_spec, env.action_spec)
-        start.network.eval()
-        return start.policy
     from falcon.evaluation.policies import load_policy
 
-    return load_policy(name, env).module
+    if name == "random":
+        return RandomPolicy(env.action_spec)
+    return load_policy(str(start_checkpoint(trainer.cfg)) if name == "start" else name, env).module
 
 
 def validate(trainer) -> dict[str, dict[str, float]]:
@@ -98,9 +92,10 @@ def validate(trainer) -> dict[str, dict[str, float]]:
     policies = {"policy": trainer.net.policy}
     if v.random_baseline:
         policies["random"] = None
-    if "start" in v.baselines and start_checkpoint(cfg) is None:  # pretrained:auto found no start of this shape
+    no_start = "start" in v.baselines and start_checkpoint(cfg) is None  # pretrained:auto found none of this shape
+    if no_start:
         log.info("validation: no start row, the run began from scratch")
-    policies.update({name: None for name in v.baselines if name != "start" or start_checkpoint(cfg) is not None})
+    policies.update({name: None for name in v.baselines if not (name == "start" and no_start)})
     device = torch.device(cfg.trainer.device)
     for name, policy in policies.items():
         env = with_policy_transforms(build_env(env_cfg, cfg.reward, cfg.seed, trainer.env_factory), trainer.net)
