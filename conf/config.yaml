@@ -16,6 +16,7 @@ defaults:
   - logger: csv  # where scalars go (conf/logger/)
   - viz: none  # debug stream fed from each collected batch (conf/viz/)
   - experiment: ???  # which run (conf/experiment/): a run must choose
+  - repro: null  # a reproduction sweep over experiments and seeds (conf/repro/): falcon-train -m repro=table2
 
 hydra:
   run:

@@ -29,6 +29,7 @@ UPDATES, CHECKPOINT_EVERY = 7, 2
 def config(resume: bool, env: str = "fake", data_dir: str | None = None):
     cfg = tiny_config("resume", heads=("count", "trajectory"), updates=UPDATES, checkpoint_every=CHECKPOINT_EVERY)
     cfg.resume = resume
+    cfg.trainer.lr_decay = "linear"  # the schedule follows the restored frame count
     if env == "real":
         cfg.env.data_dir = data_dir
         cfg.env.extra = {"num_scenes": 1, "episodes_per_scene": 4}

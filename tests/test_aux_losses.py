@@ -44,7 +44,7 @@ def test_count_cross_entropy_and_accuracy_on_sequences():
     assert out["loss_aux_count"].requires_grad and not out["aux_count_accuracy"].requires_grad
 
 
-def test_position_mse_averages_over_present_humans_only():
+def test_position_loss_is_the_papers_sum_over_coordinates_mean_over_present_humans():
     pred = torch.zeros(1, 2, M, 2)
     target = torch.zeros(1, 2, M, 2)
     pred[0, 0, 0] = torch.tensor([1.0, 0.0])  # present: sq error 1, distance 1 m
@@ -52,12 +52,13 @@ def test_position_mse_averages_over_present_humans_only():
     pred[0, 1, 2] = torch.tensor([100.0, 100.0])  # absent: ignored
     mask = torch.tensor([[[True, False, False], [True, True, False]]])  # 3 human-steps present
     out = PositionLoss()(TensorDict({keys.AUX_HUMAN_POS: pred, keys.HUMAN_POS: target, keys.HUMAN_MASK: mask}, [1, 2]))
-    assert out["loss_aux_position"].item() == pytest.approx((1 + 4) / (3 * 2))  # mean over 6 coordinates
+    # (1/|M|) Σ ||p̂ - p||²: summed over x and y, averaged over the 3 present human-steps
+    assert out["loss_aux_position"].item() == pytest.approx((1 + 0 + 4) / 3)
     assert out["aux_position_error"].item() == pytest.approx((1 + 0 + 2) / 3)
     assert out["aux_position_humans"].item() == 3
 
 
-def test_trajectory_mse_ade_fde():
+def test_trajectory_loss_sums_coordinates_and_future_steps_ade_fde():
     pred = torch.zeros(2, M, H, 2)
     target = torch.zeros(2, M, H, 2)
     pred[0, 0, 0] = torch.tensor([3.0, 4.0])  # 5 m at t+1
@@ -65,7 +66,8 @@ def test_trajectory_mse_ade_fde():
     pred[1, 1] = 50.0  # absent human: ignored
     mask = torch.tensor([[True, False, False], [True, False, True]])  # 3 humans present
     out = TrajectoryLoss()(TensorDict({keys.AUX_HUMAN_FUTURE: pred, keys.HUMAN_FUTURE: target, keys.HUMAN_MASK: mask}, [2]))
-    assert out["loss_aux_trajectory"].item() == pytest.approx((25 + 1) / (3 * H * 2))
+    # summed over x, y and the H future steps, averaged over the 3 present humans
+    assert out["loss_aux_trajectory"].item() == pytest.approx((25 + 1) / 3)
     assert out["aux_trajectory_ade"].item() == pytest.approx((5 + 1) / (3 * H))
     assert out["aux_trajectory_fde"].item() == pytest.approx(1 / 3)
 
@@ -197,7 +199,7 @@ def test_set_keys_and_names():
     )
     out = loss(td)
     assert set(out.keys()) == {"loss_aux_pos_oracle", "aux_pos_oracle_error", "aux_pos_oracle_humans"}
-    assert out["loss_aux_pos_oracle"].item() == pytest.approx(1.0)
+    assert out["loss_aux_pos_oracle"].item() == pytest.approx(2.0)  # 1² + 1² per human
     assert ("mine", "pos") in loss.in_keys
     with pytest.raises(FalconInputError, match="accepted"):
         loss.set_keys(pred="x")

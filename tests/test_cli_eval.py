@@ -40,6 +40,9 @@ def test_astar_on_a_tiny_split_writes_episodes_summary_and_tracks(data_dir, tmp_
     assert len(lines) == 3
     rec = json.loads(lines[0])
     assert {"success", "spl", "stl", "psc", "h_coll", "episode_id", "human_count"} <= set(rec)
+    terms = {"reward_pointnav", "reward_collision", "reward_proximity", "reward_trajectory"}
+    assert terms <= set(rec)  # each reward term's episode sum, for the SCP-term sizes of RESULTS.md
+    assert rec["reward_pointnav"] != 0.0 and all(rec[t] >= 0.0 for t in terms - {"reward_pointnav"})  # penalties, logged positive
     summary = json.loads((out / "summary.json").read_text())
     assert summary["meta"]["method"] == "A*" and summary["meta"]["seed"] == 0
     assert summary["metrics"]["success"]["n"] == 3

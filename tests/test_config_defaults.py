@@ -52,7 +52,8 @@ def resolved_configs() -> dict:
         for name in _experiments():
             out[f"experiment={name}"] = _resolved(f"experiment={name}")
         for group, option in _group_options():
-            out[f"{group}={option}"] = _resolved(f"experiment={BASE_EXPERIMENT}", f"{group}={option}")[group]
+            resolved = _resolved(f"experiment={BASE_EXPERIMENT}", f"{group}={option}")
+            out[f"{group}={option}"] = resolved.get(group, resolved)  # (a _global_ option: the whole config)
     return out
 
 
@@ -127,7 +128,8 @@ def test_every_shipped_config_composes_to_the_snapshot():
     assert sorted(now) == sorted(snapshot), "experiments or group options added or removed: regenerate the snapshot"
     schema = _plain(_schema())
     for name in now:
-        default = schema if name.startswith("experiment=") else schema[name.split("=")[0]]
+        group = name.split("=")[0]
+        default = schema[group] if group in schema and group != "experiment" else schema  # (a _global_ option: all)
         added = [k for k in _added(snapshot[name], now[name], default) if k not in ADDED]
         assert not added, f"{name}: keys the snapshot lacks, set to other than their schema default: {added}"
     from falcon.viz.rerun_callback import OPTIONS
@@ -141,9 +143,18 @@ def test_every_shipped_config_composes_to_the_snapshot():
 
 @pytest.mark.parametrize("group", sorted({g for g, _ in _group_options()}))
 def test_no_group_option_repeats_a_schema_default(group):
-    schema = _schema()[group]
-    repeats = {f"{group}/{option}.yaml": _repeats(OmegaConf.load(CONF_DIR / group / f"{option}.yaml"), schema)
-               for g, option in _group_options() if g == group}
+    if group in _schema():
+        schema = _schema()[group]
+    else:  # a _global_ group (repro): it sets keys of other groups, so its base is the composed config
+        register_configs()
+        with initialize_config_dir(str(CONF_DIR), version_base="1.3"):
+            schema = OmegaConf.create(_resolved(f"experiment={BASE_EXPERIMENT}"))
+
+    def own(option):  # the option's keys, without its defaults list and Hydra's settings
+        node = OmegaConf.load(CONF_DIR / group / f"{option}.yaml")
+        return OmegaConf.create({k: v for k, v in node.items() if k not in ("defaults", "hydra")})
+
+    repeats = {f"{group}/{option}.yaml": _repeats(own(option), schema) for g, option in _group_options() if g == group}
     assert not any(repeats.values()), f"keys equal to their schema default (delete them): {repeats}"
 
 
@@ -168,7 +179,7 @@ def test_no_experiment_repeats_the_base_it_extends(experiment):
     top = OmegaConf.load(CONF_DIR / "config.yaml")
     base = OmegaConf.merge(
         _schema(),
-        {g: OmegaConf.load(CONF_DIR / g / f"{o}.yaml") for g, o in chosen.items() if g != "experiment"},
+        {g: OmegaConf.load(CONF_DIR / g / f"{o}.yaml") for g, o in chosen.items() if g != "experiment" and o is not None},
         {k: v for k, v in top.items() if k not in ("defaults", "hydra")},
     )
     own = OmegaConf.create({k: v for k, v in conf.items() if k not in ("defaults", "hydra")})

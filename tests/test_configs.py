@@ -26,7 +26,8 @@ EXPERIMENTS = sorted(str(p.relative_to(CONF_DIR / "experiment").with_suffix(""))
 GROUP_SCHEMAS = {"env": EnvConfig, "reward": RewardConfig, "model": schema.ModelConfig, "aux": schema.AuxConfig,
                  "trainer": schema.TrainerConfig, "logger": schema.LoggerConfig, "viz": schema.VizConfig,
                  "collector": schema.CollectorConfig}
-ABLATIONS = {"pointnav", "count", "pos", "traj", "scp", "spm", "falcon", "proximity"}
+ABLATIONS = {"pointnav", "count", "pos", "traj", "scp", "spm", "falcon", "proximity",
+             "falcon_scp10"}  # Table II, Proximity-Aware, and the scaled-SCP row beyond the paper
 
 
 @pytest.fixture(scope="module", autouse=True)

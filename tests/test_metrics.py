@@ -22,6 +22,8 @@ def test_straight_optimal_run_scores_one():
     s = M.is_success(True, 0.1)
     assert M.spl(s, 5.0, length) == pytest.approx(1.0)
     assert M.stl(s, 5.0, 20, robot_speed=1.0, dt=0.25) == pytest.approx(1.0)
+    # the 20 forward steps and the final STOP: T = 21 * 0.25 s, the STOP counted
+    assert M.stl(s, 5.0, 21, robot_speed=1.0, dt=0.25) == pytest.approx(20 / 21)
 
 
 def test_detours_and_slowness_lower_spl_and_stl():
@@ -77,18 +79,16 @@ def test_accumulator_matches_the_functions():
     pos = np.cumsum(rng.normal(scale=0.2, size=(b, t + 1, 2)), axis=1)
     dist = rng.uniform(0.3, 3.0, size=(b, t, m))
     hmask = rng.random((b, m)) < 0.7
-    stop = np.zeros((b, t), bool)
-    stop[:, -1] = True
     acc = M.EpisodeMetricsAccumulator(b)
     acc.reset(np.ones(b, bool), pos[:, 0], np.full(b, 1.5))
     for k in range(t):
-        acc.update(pos[:, k + 1], dist[:, k], hmask, collided=np.zeros(b, bool), stop_called=stop[:, k])
+        acc.update(pos[:, k + 1], dist[:, k], hmask, collided=np.zeros(b, bool))
     success = np.array([True, False, True])
     got = acc.values(success)
     length = M.path_length(pos)
     np.testing.assert_allclose(got["path_length"], length)
     np.testing.assert_allclose(got["spl"], M.spl(success, 1.5, length))
-    np.testing.assert_allclose(got["stl"], M.stl(success, 1.5, t - 1))
+    np.testing.assert_allclose(got["stl"], M.stl(success, 1.5, t))  # every step, the last (STOP) included
     np.testing.assert_allclose(got["psc"], M.psc(M.safe_steps(dist, hmask), t))
     np.testing.assert_allclose(got["h_coll"], M.human_collision(dist, hmask))
     np.testing.assert_array_equal(got["num_steps"], [t] * b)

@@ -157,7 +157,7 @@ def test_outputs_losses_and_detached_diagnostics(setup):
 
 def test_equals_clip_ppo_over_the_full_operators(setup):
     mods, data = setup
-    ours = _loss(mods, beta_main=1.0)
+    ours = _loss(mods, beta_main=1.0, value_loss="smooth_l1")  # torchrl's default value loss, the reference's
     reference = ClipPPOLoss(mods.policy, mods.value, clip_epsilon=0.2, critic_coeff=0.5, entropy_coeff=0.01,
                             normalize_advantage=False, functional=False)
     params = list(mods.trunk.parameters()) + list(mods.actor_head.parameters()) + list(mods.critic_head.parameters())
@@ -177,6 +177,27 @@ def test_equals_clip_ppo_over_the_full_operators(setup):
     for mine, theirs in zip(grads, (p.grad for p in params), strict=True):
         assert torch.allclose(mine, theirs, atol=1e-6)
     assert any(g.abs().sum() > 0 for g in grads[: len(list(mods.trunk.parameters()))])
+
+
+def test_clipped_mse_value_loss_is_habitat_baselines(setup):
+    """The release's value loss: value_loss_coef · ½ · mean(max((V − R)², (V_clip − R)²)), V clipped around V_old."""
+    mods, data = setup
+    data = data.clone()
+    gen = torch.Generator().manual_seed(2)
+    # behaviour values away from the current ones, so that the clip at 0.2 binds for some steps
+    data[keys.STATE_VALUE] = data[keys.STATE_VALUE] + 0.5 * torch.randn(data[keys.STATE_VALUE].shape, generator=gen)
+    out = _loss(mods, critic_coeff=0.5, clip_epsilon=0.2)(data.clone())  # value_loss="clipped_mse", the default
+    with torch.no_grad(), set_recurrent_mode(True):
+        value = mods.value(data.clone())[keys.STATE_VALUE]
+    old, ret = data[keys.STATE_VALUE], data["value_target"]
+    clipped = old + (value - old).clamp(-0.2, 0.2)
+    assert not torch.equal(clipped, value), "the clip must bind somewhere"
+    expected = 0.5 * 0.5 * torch.max((value - ret) ** 2, (clipped - ret) ** 2).mean()
+    assert out["loss_critic"].item() == pytest.approx(expected.item(), rel=1e-5)
+    with pytest.raises(FalconInputError, match="loss.value_loss"):
+        _loss(mods, value_loss="huber")
+    with pytest.raises(FalconInputError, match="value_loss"):
+        _loss(mods, loss_critic_type="l1")
 
 
 def test_beta_weights_scale_the_terms(setup):

@@ -7,7 +7,7 @@ Hydra-style ``key=value`` overrides (parsed with OmegaConf against a typed schem
     falcon-eval policy=runs/falcon/checkpoints/policy_final.pt name=Falcon env.resolution=64
 
 Writes ``OUT/episodes.jsonl`` (one line per episode: SPEC §8 metrics, episode id,
-human count, ...), ``OUT/summary.json`` (mean, std, n per metric and the run's
+human count, each SPEC §4 reward term summed over the episode as ``reward_<term>``, ...), ``OUT/summary.json`` (mean, std, n per metric and the run's
 meta) and, with ``record=true``, ``OUT/trajectories.npz`` for the encounter
 gallery; prints the run's table. ``falcon-report table OUT...`` aggregates runs.
 Bad input (an unknown policy, dataset or key, an empty split, a checkpoint of

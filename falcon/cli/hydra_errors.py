@@ -56,9 +56,12 @@ def check_command_line(argv: Sequence[str], config_module: str, config_name: str
     if args is None or any(getattr(args, name, None) for name in _HYDRA_ONLY):
         return
     multirun = args.multirun or any(o.replace(" ", "") == "hydra.mode=MULTIRUN" for o in args.overrides)
-    jobs = _jobs(args.overrides) if multirun else [list(args.overrides)]
     with initialize_config_module(config_module=config_module, version_base="1.3"):
         loader = GlobalHydra.instance().config_loader()
+        overrides = list(args.overrides)
+        if multirun:
+            overrides = _declared_sweeps(overrides, config_module) + overrides
+        jobs = _jobs(overrides, loader) if multirun else [overrides]
         for overrides in jobs:
             try:
                 cfg = compose(config_name, overrides=overrides, return_hydra_config=True)
@@ -92,9 +95,31 @@ def _hydra_args(argv: Sequence[str]) -> argparse.Namespace | None:
     return None if unknown else args
 
 
-def _jobs(overrides: list[str]) -> list[list[str]]:
+def _declared_sweeps(overrides: list[str], config_module: str) -> list[str]:
+    """``hydra.sweeper.params`` of the config files the overrides choose (``repro=table2``), as overrides.
+
+    Hydra's basic sweeper takes them from the composed config; a key also
+    swept on the command line is the command line's.
+    """
+    from importlib.resources import files
+
+    root = Path(str(files(config_module)))
+    given = {o.lstrip("+~").split("=", 1)[0] for o in overrides}
+    declared: list[str] = []
+    for override in overrides:
+        group, _, option = override.lstrip("+").partition("=")
+        path = root / group / f"{option}.yaml"
+        if "," in option or "(" in option or not path.is_file():
+            continue
+        params = OmegaConf.select(OmegaConf.load(path), "hydra.sweeper.params") or {}
+        declared += [f"{key}={value}" for key, value in params.items() if key not in given]
+    return declared
+
+
+def _jobs(overrides: list[str], loader=None) -> list[list[str]]:
     """The override lists that cover every value of every swept key (see the module doc)."""
     from hydra.core.override_parser.overrides_parser import OverridesParser
+    from hydra.core.override_parser.types import Glob
 
     try:
         parsed = OverridesParser.create().parse_overrides(overrides)
@@ -108,10 +133,17 @@ def _jobs(overrides: list[str]) -> list[list[str]]:
         if override.is_sweep_override():
             if not override.is_discrete_sweep():
                 continue  # interval(...): the sweeper's business
+            if isinstance(override.value(), Glob):  # glob(ablation/*): the group's options it matches
+                if loader is None:
+                    continue
+                names = override.value().filter(loader.get_group_options(key.lstrip("+")))
+                choices.append([f"{key}={name}" for name in names])
+                continue
             choices.append([f"{key}={value}" for value in override.sweep_string_iterator()])
         else:
             choices.append([f"{key}={override.get_value_element_as_str()}"])
-    first = [c[0] for c in choices if c]
+    choices = [c for c in choices if c]  # (a glob that matches nothing: Hydra says so)
+    first = [c[0] for c in choices]
     jobs = [first]
     for i, values in enumerate(choices):
         jobs += [first[:i] + [value] + first[i + 1:] for value in values[1:]]

@@ -6,6 +6,7 @@ returning an exit code. Add a module to :data:`SUBCOMMAND_MODULES` to add a
 subcommand::
 
     falcon-report ablation multirun/2026-12-13_10-00-00   # SPEC Table II + SPL curve
+    falcon-report repro results --write RESULTS.md       # Tables I-II over training seeds (conf/repro/)
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ SUBCOMMAND_MODULES: list[str] = [
     "falcon.reporting.ablation",
     "falcon.reporting.table",
     "falcon.reporting.plots",
+    "falcon.reporting.repro",
 ]
 
 

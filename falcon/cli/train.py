@@ -24,6 +24,7 @@ from __future__ import annotations
 import logging
 import sys
 from importlib.resources import files
+from typing import TYPE_CHECKING
 from pathlib import Path
 
 from omegaconf import DictConfig
@@ -31,6 +32,9 @@ from omegaconf import DictConfig
 from falcon.errors import FalconInputError
 from falcon.runfiles import TABLE_COLUMNS
 from falcon.trainer.collection import CollectorFailure
+
+if TYPE_CHECKING:
+    from falcon.trainer.config import TrainConfig
 
 log = logging.getLogger("falcon.cli.train")
 
@@ -63,7 +67,7 @@ def format_summary(summary: dict) -> str:
     return "\n".join(lines)
 
 
-def run(cfg: DictConfig, run_dir: str | Path) -> dict:
+def run(cfg: DictConfig | TrainConfig, run_dir: str | Path) -> dict:
     """Trains from a composed config into ``run_dir``; returns the summary."""
     from falcon.trainer import imitation, ppo_loop
     from falcon.trainer.config import to_train_config
@@ -85,13 +89,27 @@ def resume_command(task_overrides, run_dir: Path) -> str:
 def _task(cfg: DictConfig) -> None:
     from hydra.core.hydra_config import HydraConfig
 
+    from falcon.cli.train_export import export_run, finished
+    from falcon.trainer.config import to_train_config
     from falcon.trainer.interrupts import TrainingInterrupted
     from falcon.trainer.run_dir import RunWriteError
 
     hc = HydraConfig.get()
     run_dir = Path(hc.runtime.output_dir)
+    exporting = False
     try:
-        summary = run(cfg, run_dir)
+        train_cfg = to_train_config(cfg)
+        done = finished(train_cfg)
+        if done is not None:  # a sweep that resumes: this run's results are complete
+            print(f"falcon-train: {train_cfg.name} (seed {train_cfg.seed}) is finished ({done}): skipped", flush=True)
+            return
+        summary = run(train_cfg, run_dir)
+        if train_cfg.export.dir is not None:
+            print(format_summary(summary), flush=True)  # first: the export's evaluations take a while
+            exporting = True
+            export_run(train_cfg, run_dir, summary, list(hc.overrides.task))
+            print(f"results: {train_cfg.export.dir}", flush=True)
+            return
     except (FalconInputError, RunWriteError) as err:
         print(f"falcon-train: error: {err}", file=sys.stderr)
         sys.exit(2)
@@ -103,8 +121,13 @@ def _task(cfg: DictConfig) -> None:
         command = resume_command(hc.overrides.task, run_dir)
         print(f"falcon-train: interrupted at update {stop.update}{how}; resume with: {command}", file=sys.stderr)
         sys.exit(stop.exit_code)
-    except KeyboardInterrupt:  # before training started: nothing to save
-        print("falcon-train: interrupted before training started", file=sys.stderr)
+    except KeyboardInterrupt:  # before training started (nothing to save), or while exporting the finished run
+        if exporting:
+            command = resume_command(hc.overrides.task, run_dir)
+            print(f"falcon-train: interrupted while exporting the finished run; finish it with: {command}",
+                  file=sys.stderr)
+        else:
+            print("falcon-train: interrupted before training started", file=sys.stderr)
         sys.exit(130)
     print(format_summary(summary), flush=True)
 

@@ -127,6 +127,9 @@ def evaluate(env, policy, num_episodes: int | None = None, record: bool = False,
                 if new:
                     metrics = nxt.get(keys.EPISODE_METRICS)
                     values = {k: _np(metrics, k).reshape(b) for k in metrics.keys()}
+                    if keys.EPISODE_REWARD_TERMS in nxt.keys():  # each reward term summed over the episode
+                        sums = nxt.get(keys.EPISODE_REWARD_TERMS)
+                        values.update({f"reward_{k}": _np(sums, k).reshape(b) for k in sums.keys()})
                     term = _np(nxt, "terminated").reshape(b)
                     succ = _np(nxt, keys.SUCCESS).reshape(b)
                     coll = _np(nxt, keys.HUMAN_COLLISION).reshape(b)

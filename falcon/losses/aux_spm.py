@@ -2,7 +2,9 @@
 
 Each reads a head output (``keys.AUX_*``) and the privileged target of the
 same time step, shaped ``(B, T, ...)`` or ``(B, ...)``. Position and
-trajectory errors are averaged over the present humans only
+trajectory losses are the paper's (1/|M|) Σ ‖·‖²: the squared error summed
+over a human's coordinates (and, for the trajectory, over the H future
+steps), averaged over the present humans only
 (``keys.HUMAN_MASK``): a batch without humans gives a loss of exactly 0.0
 that is still part of the graph (no NaN), and the authors' standardise-then-sum
 defect (an identically zero loss) cannot happen.
@@ -68,7 +70,8 @@ class CountLoss(AuxLoss):
 class PositionLoss(AuxLoss):
     """Masked MSE of the M×2 human positions (robot frame, metres) against ``keys.HUMAN_POS``.
 
-    The mean runs over the x/y coordinates of the present humans only.
+    The paper's (1/|M|) Σ_i ‖p̂_i − p_i‖²: squared errors summed over x and y,
+    averaged over the present humans (and steps) only.
     Returns ``loss_aux_position``, ``aux_position_error`` (mean Euclidean
     error over present humans, metres; 0 when none) and ``aux_position_humans``
     (how many human-steps were present).
@@ -81,8 +84,8 @@ class PositionLoss(AuxLoss):
         ...                  keys.HUMAN_POS: torch.zeros(1, 2, 2),
         ...                  keys.HUMAN_MASK: torch.tensor([[True, False]])}, [1])
         >>> out = PositionLoss()(td)
-        >>> out["loss_aux_position"].item(), out["aux_position_error"].item()  # (9 + 16) / 2, 5 m
-        (12.5, 5.0)
+        >>> out["loss_aux_position"].item(), out["aux_position_error"].item()  # 9 + 16 for one human, 5 m
+        (25.0, 5.0)
     """
 
     default_name = "position"
@@ -103,7 +106,7 @@ class PositionLoss(AuxLoss):
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         pred, target, valid = self._masked_human_targets(tensordict, event_dims=1)
-        loss = masked_mean((pred - target).pow(2), valid.unsqueeze(-1))
+        loss = masked_mean((pred - target).pow(2).sum(-1), valid)
         with torch.no_grad():
             error = masked_mean(torch.linalg.vector_norm(pred - target, dim=-1), valid)
         return TensorDict(
@@ -119,8 +122,9 @@ class PositionLoss(AuxLoss):
 class TrajectoryLoss(AuxLoss):
     """Masked MSE of the M×H×2 future positions (robot frame, metres) against ``keys.HUMAN_FUTURE``.
 
-    The mean runs over the coordinates of every future step of the present
-    humans. Returns ``loss_aux_trajectory``, ``aux_trajectory_ade`` (average
+    The paper's (1/|M|) Σ_i Σ_k ‖p̂_i,t+k − p_i,t+k‖²: squared errors summed
+    over x, y and the H future steps, averaged over the present humans (and
+    steps) only. Returns ``loss_aux_trajectory``, ``aux_trajectory_ade`` (average
     displacement error over present humans and steps, metres) and
     ``aux_trajectory_fde`` (error at the last step t+H, metres).
 
@@ -134,7 +138,7 @@ class TrajectoryLoss(AuxLoss):
         ...                  keys.HUMAN_MASK: torch.tensor([[True]])}, [1])
         >>> out = TrajectoryLoss()(td)
         >>> [round(out[k].item(), 4) for k in ("loss_aux_trajectory", "aux_trajectory_ade", "aux_trajectory_fde")]
-        [0.25, 0.5, 1.0]
+        [1.0, 0.5, 1.0]
     """
 
     default_name = "trajectory"
@@ -155,7 +159,7 @@ class TrajectoryLoss(AuxLoss):
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         pred, target, valid = self._masked_human_targets(tensordict, event_dims=2)
-        loss = masked_mean((pred - target).pow(2), valid[..., None, None])
+        loss = masked_mean((pred - target).pow(2).sum((-1, -2)), valid)
         with torch.no_grad():
             dist = torch.linalg.vector_norm(pred - target, dim=-1)  # (*batch, M, H)
             ade = masked_mean(dist, valid.unsqueeze(-1))

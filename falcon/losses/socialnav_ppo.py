@@ -32,6 +32,14 @@ from falcon.errors import FalconInputError
 from falcon.losses.aux_common import AuxLoss
 
 
+#: value-loss forms (``trainer.value_loss``): name -> what it computes
+VALUE_LOSSES = {
+    "clipped_mse": "critic_coeff x 1/2 max((V - R)^2, (V_clip - R)^2), V_clip = V_old + clip(V - V_old, +-clip_epsilon) "
+                   "(habitat-baselines' PPO, use_clipped_value_loss, the release's)",
+    "smooth_l1": "critic_coeff x smooth_l1(V, R), no clipping (torchrl's ClipPPOLoss default)",
+}
+
+
 @dataclass(frozen=True)
 class PPOCoefficients:
     """The PPO loss's defaults, declared once (``TrainerConfig``'s ``trainer.*`` fields take theirs from here)."""
@@ -41,6 +49,7 @@ class PPOCoefficients:
     critic_coeff: float = 0.5  # value-loss coefficient
     entropy_coeff: float = 0.01  # entropy-bonus coefficient
     normalize_advantage: bool = False  # the release does not normalise advantages
+    value_loss: str = "clipped_mse"  # the release's (habitat-baselines' PPO): VALUE_LOSSES
 
 
 class SocialNavLoss(LossModule):
@@ -61,8 +70,13 @@ class SocialNavLoss(LossModule):
         beta_aux: weight of every auxiliary term (default: ``aux.beta_aux``, SPEC §6).
         clip_epsilon, critic_coeff, entropy_coeff, normalize_advantage: PPO
             settings (SPEC §7: 0.2, 0.5, 0.01, False).
+        value_loss: ``"clipped_mse"`` (the release's: habitat-baselines' PPO
+            value loss, ``critic_coeff · ½ · max((V−R)², (V_clip−R)²)`` with the
+            value clipped around the behaviour's value ``keys.STATE_VALUE`` at
+            ``clip_epsilon``; the ½ is why ClipPPOLoss gets ``critic_coeff / 2``
+            on its l2 loss) or ``"smooth_l1"`` (torchrl's default, unclipped).
         **ppo_kwargs: passed to :class:`~torchrl.objectives.ClipPPOLoss`
-            (e.g. ``loss_critic_type="l2"``, ``clip_value=0.2``).
+            (the value loss's own options come from ``value_loss``).
 
     Returns a tensordict of ``loss_objective``, ``loss_critic``,
     ``loss_entropy`` (each × β_main), ``loss_aux_<name>`` (each × β_aux) — the
@@ -104,9 +118,21 @@ class SocialNavLoss(LossModule):
         critic_coeff: float = PPOCoefficients.critic_coeff,
         entropy_coeff: float = PPOCoefficients.entropy_coeff,
         normalize_advantage: bool = PPOCoefficients.normalize_advantage,
+        value_loss: str = PPOCoefficients.value_loss,
         **ppo_kwargs,
     ) -> None:
         super().__init__()
+        if value_loss not in VALUE_LOSSES:
+            raise FalconInputError(f"invalid value {value_loss!r}; accepted: " + " | ".join(VALUE_LOSSES),
+                                   field="loss.value_loss")
+        taken = sorted({"loss_critic_type", "clip_value"} & set(ppo_kwargs))
+        if taken:
+            raise FalconInputError(f"{taken} come from value_loss ({' | '.join(VALUE_LOSSES)}), not ppo_kwargs",
+                                   field="loss.ppo_kwargs")
+        if value_loss == "clipped_mse":
+            critic = {"loss_critic_type": "l2", "clip_value": float(clip_epsilon), "critic_coeff": critic_coeff / 2}
+        else:
+            critic = {"loss_critic_type": "smooth_l1", "critic_coeff": critic_coeff}
         for field, value in (("beta_main", beta_main), ("beta_aux", beta_aux)):
             if not isinstance(value, (int, float)) or not value >= 0 or value == float("inf"):
                 raise FalconInputError(f"invalid value {value!r}; accepted: a finite number >= 0", field=f"loss.{field}")
@@ -118,10 +144,10 @@ class SocialNavLoss(LossModule):
             actor_head_probabilistic,
             critic_head,
             clip_epsilon=clip_epsilon,
-            critic_coeff=critic_coeff,
             entropy_coeff=entropy_coeff,
             normalize_advantage=normalize_advantage,
             functional=False,
+            **critic,
             **ppo_kwargs,
         )
         # One key set, shared with the inner PPO loss so set_keys reaches it.

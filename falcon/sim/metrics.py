@@ -9,16 +9,16 @@ Definitions (the authors' release, with its STL step length fixed):
 
 - success: STOP called while the geodesic distance to the goal is < 0.2 m;
 - SPL = S · ℓ* / max(ℓ*, ℓ), ℓ* the geodesic start distance, ℓ the path walked;
-- STL = S · T* / max(T*, T), T* = ℓ* / robot speed, T = steps · dt, where the
-  final STOP takes no time (it ends the episode), so a straight optimal run
-  scores 1;
+- STL = S · T* / max(T*, T), T* = ℓ* / robot speed, T = steps · dt with every
+  step counted, the final STOP included (as the release counts T), so a straight
+  optimal run of n forward steps scores n / (n + 1);
 - PSC = share of the episode's steps after which every human is >= 1.0 m away
   (centre to centre); 1.0 for an episode with no humans or no steps;
 - H-Coll = 1 if the robot touched a human (centre distance < 0.25 + 0.3 m).
 
 >>> import numpy as np
->>> float(spl(np.array(True), 5.0, 5.0)), float(stl(np.array(True), 5.0, 20, robot_speed=1.0, dt=0.25))
-(1.0, 1.0)
+>>> float(spl(np.array(True), 5.0, 5.0)), float(stl(np.array(True), 5.0, 25, robot_speed=1.0, dt=0.25))
+(1.0, 0.8)
 """
 
 from __future__ import annotations
@@ -71,7 +71,7 @@ def spl(success, shortest_path, path_length) -> np.ndarray:
 def stl(success, shortest_path, num_steps, robot_speed: float = 1.0, dt: float = 0.25) -> np.ndarray:
     """Success weighted by time length: S · T* / max(T*, T), T* = ℓ*/speed (s), T = steps·dt (s).
 
-    ``num_steps`` counts the steps that take time (all but the final STOP).
+    ``num_steps`` counts every step of the episode, the final STOP included.
     """
     t_opt = np.asarray(shortest_path, dtype=np.float64) / robot_speed
     t_taken = np.asarray(num_steps, dtype=np.float64) * dt
@@ -155,7 +155,6 @@ class EpisodeMetricsAccumulator:
         self.shortest_path = np.zeros(b)
         self.path_length = np.zeros(b)
         self.num_steps = np.zeros(b, dtype=np.int64)
-        self.timed_steps = np.zeros(b, dtype=np.int64)
         self.safe_steps = np.zeros(b, dtype=np.int64)
         self.h_coll = np.zeros(b, dtype=bool)
 
@@ -166,16 +165,14 @@ class EpisodeMetricsAccumulator:
         self.shortest_path[m] = np.asarray(shortest_path, dtype=np.float64)[m]
         self.path_length[m] = 0.0
         self.num_steps[m] = 0
-        self.timed_steps[m] = 0
         self.safe_steps[m] = 0
         self.h_coll[m] = False
 
-    def update(self, positions, human_dist, human_mask, collided=None, stop_called=None, active=None) -> None:
+    def update(self, positions, human_dist, human_mask, collided=None, active=None) -> None:
         """Add one step: robot positions (B, 2) after the step, human centre distances and mask (B, M).
 
         ``collided`` (B,) is the env's human-collision flag for this step (the swept
-        check); ``stop_called`` (B,) marks STOP steps, which count in ``num_steps``
-        and PSC but take no time in STL; ``active`` (B,) False leaves a
+        check); ``active`` (B,) False leaves a
         sub-environment's sums untouched.
         """
         pos = np.asarray(positions, dtype=np.float64)
@@ -186,8 +183,6 @@ class EpisodeMetricsAccumulator:
         self.path_length += np.where(act, moved, 0.0)
         self.last_xy = np.where(act[:, None], pos, self.last_xy)
         self.num_steps += act
-        stopped = np.zeros(self.num_envs, dtype=bool) if stop_called is None else np.asarray(stop_called, dtype=bool)
-        self.timed_steps += act & ~stopped
         safe = np.all((dist >= self.cfg.personal_space) | ~mask, axis=-1)
         self.safe_steps += act & safe
         touched = np.any((dist < self.cfg.collision_distance) & mask, axis=-1)
@@ -202,7 +197,7 @@ class EpisodeMetricsAccumulator:
         return {
             "success": s.astype(np.float64),
             "spl": spl(s, self.shortest_path, self.path_length),
-            "stl": stl(s, self.shortest_path, self.timed_steps, cfg.robot_speed, cfg.dt),
+            "stl": stl(s, self.shortest_path, self.num_steps, cfg.robot_speed, cfg.dt),
             "psc": psc(self.safe_steps, self.num_steps),
             "h_coll": self.h_coll.astype(np.float64),
             "path_length": self.path_length.copy(),

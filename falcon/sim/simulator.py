@@ -175,7 +175,7 @@ class SocialNavSimulator:
         self.terminated = stop | (self.human_collision & self.cfg.end_on_human_collision)
         self.truncated = (self.steps >= self.cfg.max_steps) & ~self.terminated
         self.metrics.update(self.pose[:, :2], self.human_distances(), self.crowd.mask,
-                            collided=self.human_collision, stop_called=stop)
+                            collided=self.human_collision)
         if self.cfg.render_terminal or not self.terminated.any():
             self._render(every)
         else:  # a terminated episode's last frame is never read (no policy step, no bootstrap): skip it

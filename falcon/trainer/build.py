@@ -126,7 +126,8 @@ def build_training(cfg: TrainConfig, env_factory: EnvFactory | None = None) -> T
     t = cfg.trainer
     loss = SocialNavLoss(net.trunk, net.actor_head_probabilistic, net.critic_head, aux=aux, beta_main=t.beta_main,
                          beta_aux=cfg.aux.beta_aux, clip_epsilon=t.clip_epsilon, critic_coeff=t.critic_coeff,
-                         entropy_coeff=t.entropy_coeff, normalize_advantage=t.normalize_advantage)
+                         entropy_coeff=t.entropy_coeff, normalize_advantage=t.normalize_advantage,
+                         value_loss=t.value_loss)
     collect_policy = TensorDictSequential(net.trunk, net.critic_head, net.actor_head_probabilistic)
     parts = TrainingParts(env=env, net=net, collect_policy=collect_policy, aux_heads=aux_heads, loss=loss,
                           optimizer=None)  # type: ignore[arg-type]

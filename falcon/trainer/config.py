@@ -28,13 +28,15 @@ from falcon.envs.config import EnvConfig
 from falcon.envs.transforms.stack import RewardConfig
 from falcon.errors import FalconInputError
 from falcon.evaluation.runner import DEFAULT_ACTIONS
-from falcon.losses.socialnav_ppo import PPOCoefficients
+from falcon.losses.socialnav_ppo import VALUE_LOSSES, PPOCoefficients
+from falcon.trainer.export_config import ExportConfig, validate_export
 from falcon.trainer.imitation_config import ImitationConfig, validate_imitation
 
 SCHEMA_NAME = "falcon_train_schema"
 LOGGER_BACKENDS = {"csv": None, "tensorboard": "tensorboard", "wandb": "wandb"}  # backend -> package it needs
 COLLECTOR_BACKENDS = {"local": None, "multiprocess": None, "ray": "ray"}  # backend -> package it needs
 ALGORITHMS = {"ppo": "falcon/trainer/ppo_loop.py", "dagger": "falcon/trainer/imitation.py"}  # algorithm -> its trainer
+LR_DECAYS = {"none": "the learning rate stays trainer.lr", "linear": "trainer.lr x (1 - frames / total_frames), 0 at the end (habitat-baselines' use_linear_lr_decay)"}
 POLICY_LAGS = {0: "collect, then update", 1: "collect the next batch during the update, with the weights before it"}
 
 
@@ -75,6 +77,7 @@ class TrainerConfig:
     ppo_epochs: int = 2  # passes over each batch
     num_minibatches: int = 2  # minibatches per epoch, split along the sub-env axis (whole sequences)
     lr: float = 2.5e-4  # Adam learning rate
+    lr_decay: str = "none"  # none | linear: lr x (1 - frames / total_frames) at each update (LR_DECAYS)
     adam_eps: float = 1e-5  # Adam epsilon
     fused_adam: bool = True  # Adam's fused kernel (one pass over all parameters, same rule); false: torch's default
     max_grad_norm: float = 0.2  # gradient-norm clip
@@ -85,6 +88,7 @@ class TrainerConfig:
     entropy_coeff: float = PPOCoefficients.entropy_coeff  # entropy-bonus coefficient
     beta_main: float = PPOCoefficients.beta_main  # β_main, weight of the PPO loss in L_total
     normalize_advantage: bool = PPOCoefficients.normalize_advantage  # the release does not normalise advantages
+    value_loss: str = PPOCoefficients.value_loss  # clipped_mse (the release's, habitat-baselines' PPO) | smooth_l1 (torchrl's default): falcon/losses/socialnav_ppo.py VALUE_LOSSES
     checkpoint_every: int = 50  # updates between checkpoints; the envs are reset there (exact resume)
     policy_lag: int = 0  # updates between a batch's behaviour weights and the learner's: 0 collects, then updates; 1 collects the next batch during the update (falcon/trainer/collection/overlap.py)
     keep_full_checkpoints: int = 2  # full checkpoints kept, >= 2 (a corrupt newest one falls back to the one before; policy checkpoints are all kept)
@@ -148,6 +152,7 @@ class TrainConfig:
     collector: CollectorConfig = field(default_factory=CollectorConfig)  # where rollouts are collected
     logger: LoggerConfig = field(default_factory=LoggerConfig)  # where scalars go
     viz: VizConfig = field(default_factory=VizConfig)  # debug stream
+    export: ExportConfig = field(default_factory=ExportConfig)  # the finished run's small result folder (falcon/trainer/export_config.py)
 
 
 def register_configs() -> None:
@@ -263,6 +268,10 @@ def validate_config(cfg: TrainConfig) -> TrainConfig:
     _number("trainer.clip_epsilon", t.clip_epsilon, 0.0, 1.0, low_open=True)
     for key in ("critic_coeff", "entropy_coeff", "beta_main"):
         _number(f"trainer.{key}", getattr(t, key), 0.0, float("inf"))
+    if t.value_loss not in VALUE_LOSSES:
+        raise _bad("trainer.value_loss", t.value_loss, " | ".join(f"{name} ({what})" for name, what in VALUE_LOSSES.items()))
+    if t.lr_decay not in LR_DECAYS:
+        raise _bad("trainer.lr_decay", t.lr_decay, " | ".join(f"{name} ({what})" for name, what in LR_DECAYS.items()))
     if type(t.policy_lag) is not int or t.policy_lag not in POLICY_LAGS:
         raise _bad("trainer.policy_lag", t.policy_lag, " | ".join(f"{lag} ({why})" for lag, why in POLICY_LAGS.items()))
     if t.num_threads is not None:
@@ -294,6 +303,7 @@ def validate_config(cfg: TrainConfig) -> TrainConfig:
                    f"pip install {package}, or use logger=csv)")
     _positive_int("logger.log_every", cfg.logger.log_every)
     validate_collector(cfg.collector, cfg.env.num_envs)
+    validate_export(cfg.export)
     validate_imitation(cfg)
     from falcon.trainer.callbacks import VIZ_FACTORIES
 

@@ -80,6 +80,14 @@ from falcon.trainer.seeding import seed_everything, segment_seed
 log = logging.getLogger(__name__)
 
 
+def learning_rate(t, frames: int) -> float:
+    """The learning rate of an update that starts after ``frames`` frames (``trainer.lr_decay``; a function of
+    the restored frame count, so a resumed run's schedule is the uninterrupted one's)."""
+    if t.lr_decay == "linear":
+        return t.lr * max(0.0, 1.0 - frames / t.total_frames)
+    return t.lr
+
+
 def sequence_minibatches(batch: TensorDictBase, num_minibatches: int) -> list[TensorDictBase]:
     """Splits a ``(B, T)`` batch into ``num_minibatches`` groups of whole sequences (random rows, torch RNG)."""
     order = torch.randperm(batch.shape[0])
@@ -220,8 +228,11 @@ class PPOTrainer:
 
     # --- the loop -------------------------------------------------------------------------
     def ppo_update(self, batch: TensorDictBase) -> dict[str, float]:
-        """Epochs over sequence minibatches; returns the means of every scalar the loss reports."""
+        """Epochs over sequence minibatches; returns the means of every scalar the loss reports (and ``train/lr``)."""
         t = self.cfg.trainer
+        lr = learning_rate(t, self.frames)
+        for group in self.optimizer.param_groups:
+            group["lr"] = lr
         params = self.parts.parameters()
         sums: dict[str, float] = defaultdict(float)
         steps = 0
@@ -239,7 +250,7 @@ class PPOTrainer:
                 sums["loss_total"] += float(total.detach())
                 sums["grad_norm"] += float(grad_norm)
                 steps += 1
-        return {f"train/{name}": value / steps for name, value in sums.items()}
+        return {f"train/{name}": value / steps for name, value in sums.items()} | {"train/lr": lr}
 
     def _prefetches(self, frames: int) -> bool:
         """Whether the next batch is collected during this update: ``policy_lag=1``, within the segment and the run."""
