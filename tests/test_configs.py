@@ -27,7 +27,7 @@ GROUP_SCHEMAS = {"env": EnvConfig, "reward": RewardConfig, "model": schema.Model
                  "trainer": schema.TrainerConfig, "logger": schema.LoggerConfig, "viz": schema.VizConfig,
                  "collector": schema.CollectorConfig}
 ABLATIONS = {"pointnav", "count", "pos", "traj", "scp", "spm", "falcon", "proximity",
-             "falcon_scp10"}  # Table II, Proximity-Aware, and the scaled-SCP row beyond the paper
+             "falcon_scp50"}  # Table II, Proximity-Aware, and the scaled-SCP row beyond the paper
 
 
 @pytest.fixture(scope="module", autouse=True)

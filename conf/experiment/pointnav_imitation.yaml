@@ -1,10 +1,10 @@
 # @package _global_
 # PointNav by imitation (algorithm=dagger, falcon/trainer/imitation.py): DAgger from the A* oracle, the
-# cheap start the SocialNav runs fine-tune (falcon/pretrained/tiny-64 is this run's policy_000700.pt, 43 min
-# of training on one core; RESULTS.md "PointNav starts"). Human-free, the paper's episodes (geodesic 3-12 m,
+# cheap start the SocialNav runs fine-tune (falcon/pretrained/tiny-64 is this run's final policy: 51 min of
+# training on the 2-core machine; RESULTS.md "PointNav starts"). Human-free, the paper's episodes (geodesic 3-12 m,
 # up to 500 steps: the env's defaults); the loss is the cross-entropy on the expert's actions, the pointnav
-# reward only logged. The expert acts with probability β, from 1 down to 0 over the first quarter of the
-# frames (imitation.*), the learner's sampled action otherwise.
+# reward only logged. The expert acts with probability β, from 1 down to 0 over the first 307 k frames
+# (imitation.*), the learner's sampled action otherwise; the learning rate decays linearly to 0.
 defaults:
   - override /model: tiny
   - override /reward: pointnav
@@ -12,16 +12,15 @@ defaults:
 name: pointnav_imitation  # names the run dir
 algorithm: dagger  # imitation of the A* expert, not PPO
 imitation:
-  beta_decay_share: 0.25  # β reaches 0 after 307 k frames: the rest is on the learner's own states
+  beta_decay_share: 0.214  # β reaches 0 after 307 k frames: the rest is on the learner's own states
 env:
   humans: false  # PointNav: an empty scene
   resolution: 64  # depth image side, pixels
-  renderer_threads: 1  # one core for the whole run (the other is free for a second run or evaluation)
 trainer:
-  total_frames: 1228800  # env steps of imitation
+  total_frames: 1433600  # env steps of imitation (about 45-50 min on 2 cores)
   rollout_length: 64  # steps per sub-env per update (1024 frames a batch)
   ppo_epochs: 4  # passes over each batch (with 2 passes and β over half of 1.84 M frames: 58 % val success at 45 min, vs 76 %)
   lr: 1.0e-3  # Adam learning rate: a supervised loss on a small network
-  num_threads: 1  # torch threads: one core
+  lr_decay: linear  # to 0 at total_frames (a constant 1e-3 on one core: 75.5 % val success at 45 min; this: 89.5 % at 51 min)
   validation:
     humans: false  # score on human-free validation episodes

@@ -18,7 +18,7 @@ hydra:
   sweeper:
     params:
       seed: 1,2,3  # training seeds (first: every row's seed 1 runs before any seed 2)
-      experiment: ablation/pointnav,ablation/count,ablation/pos,ablation/traj,ablation/scp,ablation/spm,ablation/falcon,ablation/proximity,ablation/falcon_scp10  # Table II's rows in order, Proximity-Aware, the scaled-SCP row beyond the paper
+      experiment: ablation/pointnav,ablation/count,ablation/pos,ablation/traj,ablation/scp,ablation/spm,ablation/falcon,ablation/proximity,ablation/falcon_scp50  # Table II's rows in order, Proximity-Aware, the scaled-SCP row (x50) beyond the paper
   sweep:
     dir: outputs/repro_table2  # the runs' checkpoints (not committed); stable, so an interrupted run resumes
     subdir: ${name}/seed${seed}  # one run dir per (row, seed)
@@ -28,7 +28,7 @@ env:
   resolution: 64  # the shipped start's
   renderer_threads: 1  # one core per run
 trainer:
-  total_frames: 614400  # the frame budget of every run (300 updates of 16 x 128; a saved policy, a curve point, every 50)
+  total_frames: 512000  # the frame budget of every run (250 updates of 16 x 128; a saved policy, a curve point, every 50)
   num_threads: 1  # one core per run
   validation:
     episodes: 0  # the export below scores the run

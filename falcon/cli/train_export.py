@@ -102,7 +102,8 @@ def _score(policy: str, dataset: str, split: str, out: Path, cfg: TrainConfig, e
             "progress=false", f"out={out}", f"name={cfg.label or cfg.name}"]
     if episodes is not None:
         argv.append(f"max_episodes={episodes}")
-    env = ({"data_dir": cfg.env.data_dir} if cfg.env.data_dir else {}) | dict(e.env)
+    run_env = {k: getattr(cfg.env, k) for k in ("data_dir", "renderer_threads") if getattr(cfg.env, k) is not None}
+    env = run_env | dict(e.env)  # the run's data folder and its share of the cores
     argv += [f"env.{key}={json.dumps(value)}" for key, value in env.items()]
     return run(parse_overrides(argv), argv)
 

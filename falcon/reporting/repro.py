@@ -157,7 +157,7 @@ def table(rows: dict[str, Row], dataset: str, keys=None) -> str:
     return "\n".join(lines)
 
 
-def scp_terms(rows: dict[str, Row], dataset: str, keys=("A*", "ablation_falcon", "ablation_falcon_scp10")) -> str:
+def scp_terms(rows: dict[str, Row], dataset: str, keys=("A*", "ablation_falcon", "ablation_falcon_scp50")) -> str:
     """Each reward term's mean episode sum (the penalties as logged, positive: subtracted) against R_pointnav's."""
     lines = ["| Method | R_pointnav | r_coll | r_prox | r_traj | social / R_pointnav |", "|---|---|---|---|---|---|"]
     for row in _ordered(rows, keys):
