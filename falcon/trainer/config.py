@@ -89,6 +89,7 @@ class TrainerConfig:
     beta_main: float = PPOCoefficients.beta_main  # β_main, weight of the PPO loss in L_total
     normalize_advantage: bool = PPOCoefficients.normalize_advantage  # the release does not normalise advantages
     value_loss: str = PPOCoefficients.value_loss  # clipped_mse (the release's, habitat-baselines' PPO) | smooth_l1 (torchrl's default): falcon/losses/socialnav_ppo.py VALUE_LOSSES
+    critic_warmup_updates: int = 0  # first updates in which only the critic and aux heads learn, the actor and trunk frozen (PIRLNav's critic-only phase for a start learned by imitation)
     checkpoint_every: int = 50  # updates between checkpoints; the envs are reset there (exact resume)
     policy_lag: int = 0  # updates between a batch's behaviour weights and the learner's: 0 collects, then updates; 1 collects the next batch during the update (falcon/trainer/collection/overlap.py)
     keep_full_checkpoints: int = 2  # full checkpoints kept, >= 2 (a corrupt newest one falls back to the one before; policy checkpoints are all kept)
@@ -270,6 +271,8 @@ def validate_config(cfg: TrainConfig) -> TrainConfig:
         _number(f"trainer.{key}", getattr(t, key), 0.0, float("inf"))
     if t.value_loss not in VALUE_LOSSES:
         raise _bad("trainer.value_loss", t.value_loss, " | ".join(f"{name} ({what})" for name, what in VALUE_LOSSES.items()))
+    if isinstance(t.critic_warmup_updates, bool) or not isinstance(t.critic_warmup_updates, int) or t.critic_warmup_updates < 0:
+        raise _bad("trainer.critic_warmup_updates", t.critic_warmup_updates, "an integer >= 0")
     if t.lr_decay not in LR_DECAYS:
         raise _bad("trainer.lr_decay", t.lr_decay, " | ".join(f"{name} ({what})" for name, what in LR_DECAYS.items()))
     if type(t.policy_lag) is not int or t.policy_lag not in POLICY_LAGS:

@@ -234,6 +234,10 @@ class PPOTrainer:
         for group in self.optimizer.param_groups:
             group["lr"] = lr
         params = self.parts.parameters()
+        warmup = self.update < t.critic_warmup_updates
+        if warmup:  # the critic-only phase: the actor, its trunk and what it does stay as they were
+            learning = {id(p) for m in (self.net.critic_head, self.parts.aux_heads) for p in m.parameters()}
+            frozen = [p for p in params if id(p) not in learning]
         sums: dict[str, float] = defaultdict(float)
         steps = 0
         for _ in range(t.ppo_epochs):
@@ -241,7 +245,12 @@ class PPOTrainer:
                 out = self.loss(minibatch)
                 total = sum(value for name, value in out.items() if name.startswith("loss_"))
                 self.optimizer.zero_grad(set_to_none=True)
-                total.backward()
+                if warmup:
+                    sum(v for k, v in out.items() if k == "loss_critic" or k.startswith("loss_aux_")).backward()
+                    for p in frozen:
+                        p.grad = None  # (Adam skips a parameter without a gradient: no step, no moment decay)
+                else:
+                    total.backward()
                 grad_norm = torch.nn.utils.clip_grad_norm_(params, t.max_grad_norm)
                 self.optimizer.step()
                 for name, value in out.items():
@@ -250,7 +259,8 @@ class PPOTrainer:
                 sums["loss_total"] += float(total.detach())
                 sums["grad_norm"] += float(grad_norm)
                 steps += 1
-        return {f"train/{name}": value / steps for name, value in sums.items()} | {"train/lr": lr}
+        return {f"train/{name}": value / steps for name, value in sums.items()} | {"train/lr": lr,
+                                                                                   "train/critic_warmup": float(warmup)}
 
     def _prefetches(self, frames: int) -> bool:
         """Whether the next batch is collected during this update: ``policy_lag=1``, within the segment and the run."""
