@@ -73,3 +73,18 @@ def test_bad_export_values_exit_2_with_one_line(tmp_path, data_dir):
     last = bad.stderr.strip().splitlines()[-1]
     assert last.startswith("falcon-train: error:") and "export.evaluate" in last and "train | val | test" in last
     assert not (tmp_path / "runs").exists()
+
+
+def test_every_evaluation_runs_at_the_runs_resolution(tmp_path, monkeypatch):
+    """A shipped start's file carries no env hints: the curve's frame-0 point must still render the run's depth size."""
+    import falcon.cli.eval as eval_cli
+    from falcon.cli.train_export import _score
+    from falcon.trainer.config import TrainConfig
+
+    cfg = TrainConfig(name="x")
+    cfg.env.resolution, cfg.env.renderer_threads = 64, 1
+    seen = []
+    monkeypatch.setattr(eval_cli, "run", lambda parsed, argv: seen.append((parsed, argv)) or {"meta": {}})
+    _score("falcon/pretrained/tiny-64.pt", "social-proc-home", "val", tmp_path / "out", cfg, 5)
+    parsed, argv = seen[0]
+    assert parsed.env == {"resolution": 64, "renderer_threads": 1} and parsed.max_episodes == 5

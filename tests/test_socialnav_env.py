@@ -289,13 +289,15 @@ def _drive(env, actions):
     return td[keys.EPISODE_METRICS]
 
 
-def test_straight_run_to_the_goal_scores_one():
+def test_straight_run_to_the_goal_scores_the_optimum():
     env = make_base_env(room_config(), world=room_world([episode((1.0, 3.0), (4.0, 3.0))]))
     m = _drive(env, [FORWARD] * 12 + [STOP])
     assert m["success"].item() == 1.0 and m["h_coll"].item() == 0.0 and m["psc"].item() == 1.0
     assert m["path_length"].item() == pytest.approx(3.0, abs=1e-5)
     assert m["num_steps"].item() == 13
-    assert 0.98 <= m["spl"].item() <= 1.0 and 0.98 <= m["stl"].item() <= 1.0
+    geo = env.sim.metrics.shortest_path[0]
+    assert 0.98 <= m["spl"].item() <= 1.0
+    assert m["stl"].item() == pytest.approx(geo / (13 * 0.25), abs=1e-5)  # 12 forward steps and the STOP: T = 13 dt
     assert m["episode_index"].item() == 0
 
 
@@ -308,7 +310,7 @@ def test_detour_lowers_spl_and_stl():
     geo = env.sim.metrics.shortest_path[0]
     assert geo == pytest.approx(1.0, abs=0.05)
     assert m["spl"].item() == pytest.approx(geo / 2.0, abs=1e-5)
-    assert m["stl"].item() == pytest.approx(geo / (44 * 0.25), abs=1e-5)  # STOP takes no time
+    assert m["stl"].item() == pytest.approx(geo / (45 * 0.25), abs=1e-5)  # every step counted, the STOP included
 
 
 # --- depth -------------------------------------------------------------------------------------

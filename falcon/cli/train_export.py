@@ -102,8 +102,10 @@ def _score(policy: str, dataset: str, split: str, out: Path, cfg: TrainConfig, e
             "progress=false", f"out={out}", f"name={cfg.label or cfg.name}"]
     if episodes is not None:
         argv.append(f"max_episodes={episodes}")
-    run_env = {k: getattr(cfg.env, k) for k in ("data_dir", "renderer_threads") if getattr(cfg.env, k) is not None}
-    env = run_env | dict(e.env)  # the run's data folder and its share of the cores
+    # the run's data folder, its share of the cores and its depth resolution (a shipped start's file carries none)
+    run_env = {k: getattr(cfg.env, k) for k in ("data_dir", "renderer_threads", "resolution")
+               if getattr(cfg.env, k) is not None}
+    env = run_env | dict(e.env)
     argv += [f"env.{key}={json.dumps(value)}" for key, value in env.items()]
     return run(parse_overrides(argv), argv)
 
