@@ -128,9 +128,9 @@ def cell(values: np.ndarray, rng: np.random.Generator) -> tuple[float, float, fl
 
 
 def _ordered(rows: dict[str, Row], keys=None) -> list[Row]:
-    chosen = [rows[k] for k in keys if k in rows] if keys else list(rows.values())
-    if keys:
-        return chosen
+    if keys is not None:
+        return [rows[k] for k in keys if k in rows]
+    chosen = list(rows.values())
     baselines = [r for r in chosen if r.key in BASELINE_LABELS.values()]
     runs = sorted((r for r in chosen if r not in baselines), key=lambda r: (r.table_row is None, r.table_row or 0, r.label))
     return baselines + runs
