@@ -94,3 +94,12 @@ def test_bad_inputs_are_one_line(results, tmp_path, capsys):
     broken.write_bytes(gzip.compress(b'{"episode_index": 0}\n'))  # a seed that played other episodes
     assert main(["repro", str(results)]) == 2
     assert "different episodes" in capsys.readouterr().err
+
+
+def test_table_ii_without_finished_runs_lists_no_method(tmp_path):
+    root = tmp_path / "results"
+    for dataset in ("social-proc-home_test", "social-proc-hall_test"):
+        _eval(root / "baselines" / "astar" / dataset, np.arange(N) % 2 == 0, actions="oracle")
+    block = render(load_results(root))
+    table2 = block.split("#### Table II, social-proc-home/test")[1].split("####")[0].strip().splitlines()
+    assert len(table2) == 2  # the header only: A* is Table I's, not a Table II row
