@@ -4,8 +4,10 @@ Two formats share the ``.pt`` suffix, both read with ``torch.load(...,
 weights_only=True)``:
 
 - ``falcon-policy/1`` (``policy_UUUUUU.pt``, ``policy_final.pt``): the policy
-  network only (trunk, actor head, critic head), its variant and a ``meta``
-  dict, enough to rebuild the policy for evaluation without any auxiliary head;
+  network only (trunk, actor head, critic head), its variant, the sensors it
+  reads (``env.sensors``; a file without them is a depth policy, as every one
+  before the lidar was) and a ``meta`` dict, enough to rebuild the policy for
+  evaluation without any auxiliary head;
 - ``falcon-full/1`` (``full_UUUUUU.pt``, written by :mod:`falcon.trainer.checkpoint`):
   everything a training run needs to continue; its ``policy`` entry is a
   policy checkpoint, so evaluation reads either kind.
@@ -26,6 +28,7 @@ from pathlib import Path
 import torch
 from torch import nn
 
+from falcon import keys
 from falcon.atomic import torch_save as atomic_torch_save
 from falcon.errors import FalconInputError
 
@@ -91,6 +94,7 @@ def policy_payload(net, meta: dict | None = None) -> dict:
     return {
         "format": POLICY_FORMAT,
         "variant": dataclasses.asdict(net.variant),
+        "sensors": list(net.sensors),
         "network": {k: v.detach().cpu() for k, v in net.state_dict().items()},
         "meta": dict(meta or {}),
     }
@@ -116,17 +120,32 @@ def load_policy_checkpoint(path: str | os.PathLike) -> dict:
     return payload
 
 
+def checkpoint_sensors(payload: dict) -> list[str]:
+    """The sensors a policy checkpoint's network reads (``[depth]`` for files from before the lidar)."""
+    return list(payload.get("sensors", [keys.DEPTH]))
+
+
+def check_sensors(payload: dict, sensors, *, path: str | os.PathLike | None, field: str = "sensors") -> None:
+    """One :class:`FalconInputError` line when the checkpoint's sensors are not ``sensors`` (the env's or the network's)."""
+    stored, given = checkpoint_sensors(payload), list(sensors)
+    if set(stored) != set(given):
+        raise FalconInputError(f"the policy reads the sensors {stored} but this env gives {given}; run it with "
+                               f"env.sensors=[{', '.join(stored)}]", path=path, field=field)
+
+
 def build_policy_from_checkpoint(path: str | os.PathLike, observation_spec, action_spec):
     """A :class:`~falcon.modules.actor_critic.PolicyModules` sized by the env's specs, weights from ``path``.
 
     The variant stored in the checkpoint is used, so evaluation needs only the
-    file and the env. Raises :class:`FalconInputError` naming the first tensor
+    file and the env. Raises :class:`FalconInputError` naming the sensors when
+    the env's are not the policy's (``env.sensors``), else the first tensor
     that does not fit (another model, or another ``env.resolution``).
     """
-    from falcon.modules.actor_critic import build_policy
+    from falcon.modules.actor_critic import build_policy, spec_sensors
     from falcon.modules.variants import PolicyVariant
 
     payload = load_policy_checkpoint(path)
+    check_sensors(payload, spec_sensors(observation_spec), path=path)
     net = build_policy(observation_spec, action_spec, PolicyVariant(**payload["variant"]))
     problem = first_mismatch(net.state_dict(), payload["network"])
     if problem is not None:

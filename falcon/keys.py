@@ -4,8 +4,11 @@ Shapes use ``B`` for the batch of sub-environments, ``M`` for the maximum number
 of humans (6), ``H`` for the future horizon (5). Per-environment scalars are
 shaped ``(B, 1)`` like ``reward`` and ``done``.
 
-Policy inputs (the only keys the policy may read)
+Policy inputs (the only keys the policy may read; ``env.sensors`` picks which of
+DEPTH and LIDAR exist, OBSERVATION_KEYS being the default ``[depth]`` env's)
     DEPTH        (B, 1, h, w) float32 in [0, 1]; depth / max_depth, misses read 1.0
+    LIDAR        (B, 1, N) float32 in [0, 1]; planar scan range / env.lidar_range, misses read 1.0
+                 (beam k at 2πk/N rad counter-clockwise from the robot's heading)
     POINTGOAL    (B, 3) float32 [d, cos θ, sin θ] of the goal in the robot frame
     PREV_ACTION  (B,) int64 in [0, 4]: 0 at an episode start, else previous action + 1
 
@@ -23,6 +26,9 @@ DEPTH = "depth"
 POINTGOAL = "pointgoal"
 PREV_ACTION = "prev_action"
 OBSERVATION_KEYS = (DEPTH, POINTGOAL, PREV_ACTION)
+LIDAR = "lidar"
+SENSOR_KEYS = (DEPTH, LIDAR)  # the sensors env.sensors chooses from, each its own observation key
+POLICY_INPUT_KEYS = SENSOR_KEYS + (POINTGOAL, PREV_ACTION)  # every key a policy may read, whatever the sensors
 
 ACTION = "action"
 IS_INIT = "is_init"

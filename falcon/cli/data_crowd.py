@@ -1,12 +1,19 @@
 """``falcon-data crowd-png``: one crowd episode in a procedural scene, drawn top-down.
 
     falcon-data crowd-png --family hall --seed 0 --out crowd.png [--episode-seed 0] [--steps 240]
+        [--humans-see-robot false|orca [--robot-speed 1.0] [--robot-responsibility 0.5]]
 
 Generates the procedural scene ``--family``/``--seed``, samples one episode on
 it (humans by navigable area, SPEC §3), runs the ORCA crowd until every human
 has finished (or ``--steps`` steps of ``--dt`` s) and writes a PNG: the free
 floor and the ORCA obstacle polygons, each human's walked path, planned path,
 start, goal 1, goal 2 and final disc, and the robot's start and goal.
+
+With ``--humans-see-robot`` the robot walks its shortest path to its goal at
+``--robot-speed`` (0: it stands at its start) and is drawn with its disc where
+a human came closest; ``orca`` makes it an agent of the humans' ORCA
+(``env.humans_see_robot``), ``false`` lets them walk through it (the same
+scene and seeds show the difference).
 """
 
 from __future__ import annotations
@@ -18,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from falcon.cli.data_scenes import _non_negative_int, _positive_int
+from falcon.sim.config import HUMANS_SEE_ROBOT, SimConfig
 from falcon.atomic import atomic_path
 from falcon.errors import FalconInputError
 
@@ -36,6 +44,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--steps", type=_positive_int, default=240, help="most steps to simulate (default: 240)")
     p.add_argument("--dt", type=float, default=0.25, help="step length in seconds (default: 0.25)")
     p.add_argument("--rest-max", type=float, default=3.0, help="longest rest at goal 1 in seconds (default: 3.0)")
+    p.add_argument("--humans-see-robot", choices=HUMANS_SEE_ROBOT, default=None,
+                   help="simulate the robot walking to its goal and draw it; orca: the humans avoid it "
+                        "(env.humans_see_robot), false: they walk through it (default: no robot)")
+    p.add_argument("--robot-speed", type=float, default=None,
+                   help="robot speed along its path in m/s, 0 = standing at its start (default: the robot's 1.0)")
+    p.add_argument("--robot-responsibility", type=float, default=SimConfig.robot_responsibility,
+                   help="share of the avoiding a human takes on against the robot, in (0, 1] "
+                        f"(env.robot_responsibility, default {SimConfig.robot_responsibility})")
     p.add_argument("--out", type=Path, required=True, help="PNG file to write")
     p.set_defaults(func=run_crowd_png)
 
@@ -56,19 +72,31 @@ def run_crowd_png(args: argparse.Namespace) -> int:
     if not (args.dt > 0 and args.rest_max >= 0):
         raise FalconInputError(f"need --dt > 0 and --rest-max >= 0, got {args.dt}, {args.rest_max}",
                                field="--dt/--rest-max")
+    if not 0 < args.robot_responsibility <= 1:
+        raise FalconInputError(f"invalid value {args.robot_responsibility}; accepted: a number in (0, 1]",
+                               field="--robot-responsibility")
+    from falcon.sim.robot import RobotConfig
+
+    robot_speed = RobotConfig().speed if args.robot_speed is None else args.robot_speed
+    if not robot_speed >= 0:
+        raise FalconInputError(f"invalid value {robot_speed}; accepted: m/s >= 0", field="--robot-speed")
     scene = generate_scene(args.family, args.seed)
     grid = build_navgrid(scene)
     polygons = obstacles_for_navgrid(grid)
     obstacles = ObstacleSet.from_polygons(polygons)
     rng = np.random.default_rng(args.episode_seed)
     episode = sample_episodes(grid, scene.name, 1, rng)[0]
-    cfg = CrowdConfig(dt=args.dt, rest_range_s=(0.0, args.rest_max), orca=OrcaParams(time_step=args.dt))
+    robot = args.humans_see_robot is not None
+    cfg = CrowdConfig(dt=args.dt, rest_range_s=(0.0, args.rest_max), orca=OrcaParams(time_step=args.dt),
+                      avoid_robot=args.humans_see_robot == "orca", robot_radius=grid.robot_radius,
+                      robot_responsibility=args.robot_responsibility)
     crowd = Crowd(1, max(6, len(episode.human_waypoints)), cfg)
     crowd.reset([0], [grid], [obstacles], [episode.human_waypoints], [episode.human_speeds], rng)
     n = int(crowd.mask[0].sum())
+    track = _robot_track(grid, episode, robot_speed * args.dt, args.steps) if robot else None
     trail = [crowd.positions[0, :n].copy()]
-    for _ in range(args.steps):
-        crowd.step(args.dt)
+    for k in range(args.steps):
+        crowd.step(args.dt, robot_pos=track[k + 1][None] if robot else None)
         trail.append(crowd.positions[0, :n].copy())
         if (crowd.phase[0, :n] == DONE).all():
             break
@@ -76,10 +104,31 @@ def run_crowd_png(args: argparse.Namespace) -> int:
     gaps = _min_gap(trail, cfg.human_radius)
     title = (f"{scene.name}: {n} humans, {len(trail) - 1} steps ({(len(trail) - 1) * args.dt:.1f} s), "
              f"closest pair gap {gaps:.3f} m")
-    _draw(args.out, grid, polygons, crowd, trail, episode, cfg.human_radius, title)
+    if robot:
+        track = track[: len(trail)]
+        title += (f"; humans_see_robot={args.humans_see_robot}, closest human-robot gap "
+                  f"{_robot_gap(trail, track, cfg.human_radius + grid.robot_radius):.3f} m")
+    _draw(args.out, grid, polygons, crowd, trail, episode, cfg.human_radius, title, track, grid.robot_radius)
     log.info("wrote %s (%s)", args.out, title)
     print(f"{args.out}: {title}")
     return 0
+
+
+def _robot_track(grid, episode, step: float, steps: int) -> np.ndarray:
+    """``(steps + 1, 2)`` robot positions: ``step`` metres a step along its shortest path, then at its goal."""
+    path = grid.shortest_path(episode.start, episode.goal)
+    if len(path) == 0:
+        path = np.stack([episode.start, episode.goal])
+    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=-1))])
+    s = np.minimum(np.arange(steps + 1) * step, arc[-1])
+    return np.stack([np.interp(s, arc, path[:, 0]), np.interp(s, arc, path[:, 1])], axis=-1)
+
+
+def _robot_gap(trail: np.ndarray, track: np.ndarray, contact: float) -> float:
+    """Smallest distance between the robot's disc and a human's over the episode (inf without humans)."""
+    if trail.shape[1] == 0:
+        return float("inf")
+    return float(np.linalg.norm(trail - track[:, None], axis=-1).min() - contact)
 
 
 def _min_gap(trail: np.ndarray, radius: float) -> float:
@@ -92,7 +141,8 @@ def _min_gap(trail: np.ndarray, radius: float) -> float:
     return float(d.min() - 2 * radius)
 
 
-def _draw(path: Path, grid, polygons, crowd, trail, episode, radius: float, title: str) -> None:
+def _draw(path: Path, grid, polygons, crowd, trail, episode, radius: float, title: str, track=None,
+          robot_radius: float = 0.0) -> None:
     """Write the figure atomically (temporary file in the same folder, then rename)."""
     import matplotlib
 
@@ -121,6 +171,13 @@ def _draw(path: Path, grid, polygons, crowd, trail, episode, radius: float, titl
         ax.plot(*g1, "^", color=c, ms=9, mec="black")
         ax.plot(*g2, "*", color=c, ms=13, mec="black")
         ax.add_patch(Circle(trail[-1, h], radius, fill=False, color=c, lw=1.5))
+    if track is not None:  # the robot's walk, and its disc and the nearest human's where they came closest
+        ax.plot(track[:, 0], track[:, 1], color="black", lw=2.0, label="robot walked")
+        if trail.shape[1]:
+            d = np.linalg.norm(trail - track[:, None], axis=-1)
+            t, h = np.unravel_index(np.argmin(d), d.shape)
+            ax.add_patch(Circle(track[t], robot_radius, color="black", alpha=0.35, lw=0))
+            ax.add_patch(Circle(trail[t, h], radius, color=colours(h % 10), alpha=0.35, lw=0))
     ax.plot(*episode.start, "s", color="black", ms=8, label="robot start")
     ax.plot(*episode.goal, "X", color="black", ms=10, label="robot goal")
     ax.set_title(title + "\n(o start, ^ goal 1, * goal 2; solid walked, dashed planned; circle = final disc)",

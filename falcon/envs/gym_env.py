@@ -2,9 +2,11 @@
 
 ``gymnasium.make("falcon/SocialNav-v0", **EnvConfig fields)`` (after
 ``import falcon``, or ``gymnasium.make("falcon:falcon/SocialNav-v0", ...)``
-without it) gives a ``Dict`` observation of the policy inputs only
-(``depth``, ``pointgoal``, ``prev_action``); privileged state (humans, futures,
-collisions, geodesic distance) is in ``info["privileged"]`` and the SPEC §8
+without it) gives a ``Dict`` observation of the policy inputs only: the
+sensors ``sensors=`` names (``["depth"]`` by default, ``["lidar"]`` or
+``["depth", "lidar"]``) with ``pointgoal`` and ``prev_action``; privileged
+state (humans, futures, collisions, geodesic distance) is in
+``info["privileged"]`` and the SPEC §8
 metrics in ``info["episode_metrics"]`` when an episode ends. The reward is the
 SPEC §4 PointNav reward (``env.pointnav_*`` weights); the social terms are
 TorchRL transforms (:mod:`falcon.envs.transforms`).
@@ -18,6 +20,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from falcon import keys
 from falcon.envs.config import EnvConfig
 from falcon.envs.transforms.pointnav import env_pointnav_reward
 from falcon.gym_registration import ENV_ID
@@ -49,16 +52,26 @@ class SocialNavGymEnv(gym.Env):
         r = cfg.resolution
         # No goal is farther than the diagonal of the largest navigation grid (metres).
         far = max(float(np.hypot(*g.navigable.shape)) * g.cell for g in self.sim.world.navgrids)
+        sensors = {}
+        if self.sim.renderer is not None:
+            sensors[keys.DEPTH] = spaces.Box(0.0, 1.0, (1, r, r), np.float32)
+        if self.sim.lidar is not None:
+            sensors[keys.LIDAR] = spaces.Box(0.0, 1.0, (1, self.sim.lidar.beams), np.float32)
         self.observation_space = spaces.Dict({
-            "depth": spaces.Box(0.0, 1.0, (1, r, r), np.float32),
+            **sensors,
             "pointgoal": spaces.Box(np.array([0.0, -1.0, -1.0], np.float32), np.array([far, 1.0, 1.0], np.float32)),
             "prev_action": spaces.Discrete(NUM_ACTIONS + 1),
         })
         self.action_space = spaces.Discrete(NUM_ACTIONS)
 
     def _obs(self) -> dict:
+        sensors = {}
+        if self.sim.depth is not None:
+            sensors[keys.DEPTH] = self.sim.depth[:1].copy()
+        if self.sim.lidar_scan is not None:
+            sensors[keys.LIDAR] = self.sim.lidar_scan[:1].copy()
         return {
-            "depth": self.sim.depth[:1].copy(),
+            **sensors,
             "pointgoal": self.sim.pointgoal()[0].astype(np.float32),
             "prev_action": int(self.sim.prev_action[0]),
         }
@@ -106,9 +119,9 @@ class SocialNavGymEnv(gym.Env):
         return self._obs(), reward, bool(sim.terminated[0]), bool(sim.truncated[0]), self._info()
 
     def close(self) -> None:
-        """Stop the renderer's worker threads (and free a GL context); the env cannot step after this."""
+        """Stop the sensors' worker threads (and free a GL context); the env cannot step after this."""
         self._closed = True
-        self.sim.renderer.close()
+        self.sim.close()
         super().close()
 
     def _check_open(self, call: str) -> None:

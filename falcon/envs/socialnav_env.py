@@ -2,7 +2,8 @@
 
 One ``EnvBase`` with ``batch_size=(B,)`` holds B sub-environments, stepped with
 arrays; partial resets follow the ``"_reset"`` mask. Observations are the policy
-inputs (``depth``, ``pointgoal``, ``prev_action``); everything else the reward
+inputs: the sensors ``env.sensors`` names (``depth`` by default, ``lidar``, or
+both) with ``pointgoal`` and ``prev_action``; everything else the reward
 terms, auxiliary targets and oracle baselines need sits under ``"privileged"``,
 and SPEC §8 metrics under ``"episode_metrics"`` (final where ``done``).
 
@@ -73,11 +74,16 @@ class SocialNavEnv(EnvBase):
         )
         metrics = Composite({name: Unbounded(B + (1,), dtype=f32) for name in METRICS}, shape=B)
         metrics["episode_index"] = Unbounded(B + (1,), dtype=i64)
+        sensors = {}
+        if self.sim.renderer is not None:
+            # Values lie in [0, 1]; Unbounded because TorchRL clones the output spec ~250 times while
+            # building a transformed env, and a Bounded spec's full-size low/high made that peak at 2.8 GiB (256², B=16).
+            sensors[keys.DEPTH] = Unbounded(B + (1, r, r), dtype=f32)
+        if self.sim.lidar is not None:  # (B, 1, N): a few KiB, so Bounded costs nothing there
+            sensors[keys.LIDAR] = Bounded(0.0, 1.0, B + (1, self.sim.lidar.beams), dtype=f32)
         self.observation_spec = Composite(
             {
-                # Values lie in [0, 1]; Unbounded because TorchRL clones the output spec ~250 times while
-                # building a transformed env, and a Bounded spec's full-size low/high made that peak at 2.8 GiB (256², B=16).
-                keys.DEPTH: Unbounded(B + (1, r, r), dtype=f32),
+                **sensors,
                 keys.POINTGOAL: Unbounded(B + (3,), dtype=f32),
                 keys.PREV_ACTION: Categorical(NUM_ACTIONS + 1, shape=B, dtype=i64),
                 keys.PRIVILEGED: privileged,
@@ -147,9 +153,14 @@ class SocialNavEnv(EnvBase):
         }
         metrics = {k: torch.from_numpy(np.array(v, np.int64 if k == "episode_index" else np.float32)[:, None])
                    for k, v in sim.episode_metrics().items()}
+        sensors = {}
+        if sim.depth is not None:
+            sensors[keys.DEPTH] = torch.from_numpy(sim.depth[:, None].copy())
+        if sim.lidar_scan is not None:
+            sensors[keys.LIDAR] = torch.from_numpy(sim.lidar_scan[:, None].copy())
         return TensorDict(
             {
-                keys.DEPTH: torch.from_numpy(sim.depth[:, None].copy()),
+                **sensors,
                 keys.POINTGOAL: _f32(sim.pointgoal()),
                 keys.PREV_ACTION: torch.from_numpy(sim.prev_action.copy()),
                 keys.PRIVILEGED: privileged,
@@ -160,10 +171,10 @@ class SocialNavEnv(EnvBase):
         )
 
     def close(self, *, raise_if_closed: bool = True) -> None:
-        """Stop the renderer's worker threads (and free a GL context); the env cannot step after this."""
+        """Stop the sensors' worker threads (and free a GL context); the env cannot step after this."""
         # (TorchRL's own is_closed starts True on an EnvBase, so it cannot tell a closed env: a flag of ours)
         self._closed = True
-        self.sim.renderer.close()
+        self.sim.close()
         super().close(raise_if_closed=raise_if_closed)
 
     def _check_open(self, call: str) -> None:

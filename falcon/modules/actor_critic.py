@@ -1,8 +1,9 @@
 """Actor and critic heads on the trunk's latent, and the policy assembled from env specs.
 
-:func:`build_policy` reads every size it needs from the env's specs (depth
-``(C, h, w)``, point-goal width, number of previous-action values, number of
-actions) and the rest from a :class:`~falcon.modules.variants.PolicyVariant`:
+:func:`build_policy` reads every size it needs from the env's specs (the
+sensors present: depth ``(C, h, w)`` and / or lidar ``(C, N)``, point-goal
+width, number of previous-action values, number of actions) and the rest from a
+:class:`~falcon.modules.variants.PolicyVariant`:
 
 >>> import torch
 >>> from torchrl.data import Bounded, Categorical, Composite, Unbounded
@@ -11,6 +12,9 @@ actions) and the rest from a :class:`~falcon.modules.variants.PolicyVariant`:
 >>> td = obs.rand((2,)).set("is_init", torch.ones(2, 1, dtype=torch.bool))
 >>> net.policy(td)["action"].shape, td["action_log_prob"].shape, td["logits"].shape
 (torch.Size([2]), torch.Size([2]), torch.Size([2, 4]))
+>>> lidar_only = Composite(lidar=Bounded(0, 1, (1, 360)), pointgoal=Unbounded((3,)), prev_action=Categorical(5))
+>>> build_policy(lidar_only, Categorical(4), "tiny").sensors
+('lidar',)
 
 The returned :class:`PolicyModules` holds:
 
@@ -46,7 +50,7 @@ from falcon.errors import FalconInputError
 from falcon.modules.recurrent_core import RecurrentTrunk
 from falcon.modules.variants import PolicyVariant, get_variant
 
-__all__ = ["PolicyModules", "build_policy", "make_actor_head", "make_critic_head", "specs_to_sizes"]
+__all__ = ["PolicyModules", "build_policy", "make_actor_head", "make_critic_head", "spec_sensors", "specs_to_sizes"]
 
 
 def make_actor_head(hidden_size: int, num_actions: int) -> TensorDictModule:
@@ -73,19 +77,35 @@ def _leaf(spec: Composite, key, name: str):
     return spec[key]
 
 
+def spec_sensors(observation_spec: Composite) -> tuple[str, ...]:
+    """The sensor keys an observation spec holds, in the order of :data:`falcon.keys.SENSOR_KEYS`."""
+    present = set(observation_spec.keys())
+    return tuple(k for k in keys.SENSOR_KEYS if k in present)
+
+
 def specs_to_sizes(observation_spec: Composite, action_spec) -> dict:
     """Sizes the networks need, read from the env's specs (batch dims ignored).
 
-    Returns ``depth_shape`` ``(C, h, w)``, ``goal_dim``, ``num_prev_actions``,
-    ``num_actions`` and ``one_hot`` (True for a ``OneHot`` action spec).
+    Returns ``depth_shape`` ``(C, h, w)`` and ``lidar_shape`` ``(C, N)`` (None
+    for a sensor the env lacks; at least one is present), ``goal_dim``,
+    ``num_prev_actions``, ``num_actions`` and ``one_hot`` (True for a
+    ``OneHot`` action spec).
     """
     if not isinstance(observation_spec, Composite):
         raise FalconInputError(f"expected a Composite spec, got {type(observation_spec).__name__}", field="observation_spec")
-    depth = _leaf(observation_spec, keys.DEPTH, "observation_spec")
+    sensors = spec_sensors(observation_spec)
+    if not sensors:
+        raise FalconInputError(f"missing key {keys.DEPTH!r} or {keys.LIDAR!r}; the policy needs at least one sensor "
+                               f"(env.sensors) besides {keys.POINTGOAL!r} and {keys.PREV_ACTION!r}",
+                               field=f"observation_spec.{keys.DEPTH}")
+    depth = observation_spec[keys.DEPTH] if keys.DEPTH in sensors else None
+    lidar = observation_spec[keys.LIDAR] if keys.LIDAR in sensors else None
     goal = _leaf(observation_spec, keys.POINTGOAL, "observation_spec")
     prev = _leaf(observation_spec, keys.PREV_ACTION, "observation_spec")
-    if depth.ndim < 3:
+    if depth is not None and depth.ndim < 3:
         raise FalconInputError(f"expected (C, h, w), got shape {tuple(depth.shape)}", field=f"observation_spec.{keys.DEPTH}")
+    if lidar is not None and lidar.ndim < 2:
+        raise FalconInputError(f"expected (C, N), got shape {tuple(lidar.shape)}", field=f"observation_spec.{keys.LIDAR}")
     if not isinstance(prev, CategoricalSpec):
         raise FalconInputError(f"expected a Categorical spec, got {type(prev).__name__}", field=f"observation_spec.{keys.PREV_ACTION}")
     if isinstance(action_spec, Composite):
@@ -106,7 +126,8 @@ def specs_to_sizes(observation_spec: Composite, action_spec) -> dict:
             field=f"observation_spec.{keys.PREV_ACTION}",
         )
     return {
-        "depth_shape": tuple(int(s) for s in depth.shape[-3:]),
+        "depth_shape": tuple(int(s) for s in depth.shape[-3:]) if depth is not None else None,
+        "lidar_shape": tuple(int(s) for s in lidar.shape[-2:]) if lidar is not None else None,
         "goal_dim": int(goal.shape[-1]),
         "num_prev_actions": num_prev,
         "num_actions": num_actions,
@@ -148,6 +169,11 @@ class PolicyModules:
     def __post_init__(self) -> None:
         self.network = nn.ModuleDict({"trunk": self.trunk, "actor_head": self.actor_head, "critic_head": self.critic_head})
 
+    @property
+    def sensors(self) -> tuple[str, ...]:
+        """The sensor keys the policy reads (``env.sensors`` it was built for), in the order of ``keys.SENSOR_KEYS``."""
+        return self.trunk.sensors
+
     def make_primer(self):
         """A fresh recurrent-state primer (a transform can belong to one env only)."""
         return self.trunk.make_primer()
@@ -175,8 +201,9 @@ def build_policy(observation_spec: Composite, action_spec, variant: str | Policy
 
     Args:
         observation_spec: the env's observation spec; must hold ``depth``
-            (``(.., C, h, w)``), ``pointgoal`` (``(.., 3)``) and ``prev_action``
-            (``Categorical(num_actions + 1)``).
+            (``(.., C, h, w)``) and / or ``lidar`` (``(.., C, N)``), ``pointgoal``
+            (``(.., 3)``) and ``prev_action`` (``Categorical(num_actions + 1)``).
+            The encoders are those of the sensors present (concatenated when both).
         action_spec: the env's action spec (``Categorical`` or ``OneHot``, or a
             Composite holding ``action``).
         variant: a registered name (``falcon``, ``falcon_mini``, ``tiny``) or a
@@ -185,7 +212,8 @@ def build_policy(observation_spec: Composite, action_spec, variant: str | Policy
     """
     variant = get_variant(variant, **overrides)
     sizes = specs_to_sizes(observation_spec, action_spec)
-    trunk = RecurrentTrunk(variant, sizes["depth_shape"], sizes["goal_dim"], sizes["num_prev_actions"])
+    trunk = RecurrentTrunk(variant, sizes["depth_shape"], sizes["goal_dim"], sizes["num_prev_actions"],
+                           lidar_shape=sizes["lidar_shape"])
     actor_head = make_actor_head(variant.hidden_size, sizes["num_actions"])
     critic_head = make_critic_head(variant.hidden_size)
     n, one_hot = sizes["num_actions"], sizes["one_hot"]

@@ -2,13 +2,16 @@
 
 SPEC §5 (habitat-baselines' ``PointNavResNetNet``)::
 
-    depth        -> depth encoder (visual_encoder.py)      -> hidden
+    depth        -> depth encoder (visual_encoder.py)      -> hidden   (when the env has depth)
+    lidar        -> lidar encoder (lidar_encoder.py)       -> hidden   (when the env has lidar)
     pointgoal    -> Linear(3 -> 32)                          -> 32
     prev_action  -> Embedding(5, 32)                         -> 32
     concat -> 2-layer torchrl LSTMModule(hidden) -> keys.LATENT (δ_R)
 
-The trunk reads only :data:`falcon.keys.OBSERVATION_KEYS`, ``is_init`` and its
-recurrent state, so privileged keys cannot reach the policy. It runs one step
+The sensors are those of the env's observation spec (``env.sensors``; ``sensors``
+lists them in the order of :data:`falcon.keys.SENSOR_KEYS`). The trunk reads
+only them, ``pointgoal``, ``prev_action`` (:data:`falcon.keys.POLICY_INPUT_KEYS`),
+``is_init`` and its recurrent state, so privileged keys cannot reach the policy. It runs one step
 on ``(B,)`` tensordicts (collection; the hidden state is zeroed where
 ``is_init``) and whole ``(B, T)`` sequences inside
 ``torchrl.modules.set_recurrent_mode(True)`` (losses), where each sequence
@@ -31,6 +34,8 @@ from torch import nn
 from torchrl.modules import LSTMModule
 
 from falcon import keys
+from falcon.errors import FalconInputError
+from falcon.modules.lidar_encoder import LidarEncoder
 from falcon.modules.visual_encoder import make_depth_encoder
 from falcon.modules.variants import PolicyVariant
 
@@ -43,27 +48,52 @@ TRUNK_FEATURES = ("_trunk", "features")
 
 
 class ObservationEncoder(nn.Module):
-    """Encodes (depth, pointgoal, prev_action) into one feature vector per step.
+    """Encodes (the sensors, pointgoal, prev_action) into one feature vector per step.
 
     Args:
         variant: the network sizes.
-        depth_shape: ``(C, h, w)`` of the depth observation.
+        depth_shape: ``(C, h, w)`` of the depth observation, or None for an env without depth.
         goal_dim: width of the point goal (3: ``[d, cos θ, sin θ]``).
         num_prev_actions: values ``prev_action`` takes (5: 0 = episode start, else action + 1).
+        lidar_shape: ``(C, N)`` of the lidar observation, or None (the default) for an env without lidar.
+
+    ``forward`` takes the sensors' tensors in the order of :attr:`sensors`, then pointgoal and prev_action.
     """
 
-    def __init__(self, variant: PolicyVariant, depth_shape: tuple[int, ...], goal_dim: int, num_prev_actions: int):
+    def __init__(self, variant: PolicyVariant, depth_shape: tuple[int, ...] | None, goal_dim: int,
+                 num_prev_actions: int, lidar_shape: tuple[int, ...] | None = None):
         super().__init__()
-        self.depth_encoder = make_depth_encoder(variant, depth_shape)
+        if depth_shape is None and lidar_shape is None:
+            raise FalconInputError(f"no sensor: the policy needs one of {list(keys.SENSOR_KEYS)} (env.sensors)",
+                                   field="observation_spec")
+        # (a depth-only encoder registers exactly the modules it did before the lidar: old checkpoints load)
+        self.depth_encoder = make_depth_encoder(variant, depth_shape) if depth_shape is not None else None
+        if lidar_shape is not None:
+            if len(lidar_shape) != 2:
+                raise FalconInputError(f"lidar spec shape must be (C, N), got {tuple(lidar_shape)}",
+                                       field="observation_spec.lidar")
+            self.lidar_encoder = LidarEncoder(int(lidar_shape[0]), int(lidar_shape[1]), variant.hidden_size)
+        else:
+            self.lidar_encoder = None
         self.goal_encoder = nn.Linear(goal_dim, variant.goal_embed)
         self.action_embedding = nn.Embedding(num_prev_actions, variant.action_embed)
-        self.out_features = self.depth_encoder.out_features + variant.goal_embed + variant.action_embed
+        encoders = {keys.DEPTH: self.depth_encoder, keys.LIDAR: self.lidar_encoder}
+        #: the sensor keys this encoder reads, in the order of keys.SENSOR_KEYS
+        self.sensors = tuple(k for k in keys.SENSOR_KEYS if encoders[k] is not None)
+        self._sensor_encoders = [encoders[k] for k in self.sensors]  # (a plain list: the modules are registered above)
+        self.out_features = (sum(e.out_features for e in self._sensor_encoders) + variant.goal_embed
+                             + variant.action_embed)
 
-    def forward(self, depth: torch.Tensor, pointgoal: torch.Tensor, prev_action: torch.Tensor) -> torch.Tensor:
+    def forward(self, *inputs: torch.Tensor) -> torch.Tensor:
+        *sensors, pointgoal, prev_action = inputs
+        if len(sensors) != len(self.sensors):
+            raise TypeError(f"expected the tensors of {list(self.sensors)}, pointgoal and prev_action; "
+                            f"got {len(inputs)} tensors")
         if prev_action.dim() == pointgoal.dim():  # tolerate a trailing singleton (B, 1)
             prev_action = prev_action.squeeze(-1)
         return torch.cat(
-            [self.depth_encoder(depth), self.goal_encoder(pointgoal), self.action_embedding(prev_action.long())],
+            [*(enc(x) for enc, x in zip(self._sensor_encoders, sensors)), self.goal_encoder(pointgoal),
+             self.action_embedding(prev_action.long())],
             dim=-1,
         )
 
@@ -71,18 +101,20 @@ class ObservationEncoder(nn.Module):
 class RecurrentTrunk(TensorDictModuleBase):
     """Encoders + LSTM core as one tensordict module writing :data:`falcon.keys.LATENT`.
 
-    In keys: depth, pointgoal, prev_action, is_init, the two recurrent states.
+    In keys: the sensors (depth and / or lidar), pointgoal, prev_action, is_init, the two recurrent states.
     Out keys: ``LATENT`` and ``("next", RECURRENT_STATE_H/C)``.
     """
 
-    def __init__(self, variant: PolicyVariant, depth_shape: tuple[int, ...], goal_dim: int = 3, num_prev_actions: int = 5):
+    def __init__(self, variant: PolicyVariant, depth_shape: tuple[int, ...] | None, goal_dim: int = 3,
+                 num_prev_actions: int = 5, lidar_shape: tuple[int, ...] | None = None):
         super().__init__()
         self.variant = variant
-        encoder = ObservationEncoder(variant, depth_shape, goal_dim, num_prev_actions)
+        encoder = ObservationEncoder(variant, depth_shape, goal_dim, num_prev_actions, lidar_shape)
+        #: the sensor keys the policy reads (what a checkpoint records), in the order of keys.SENSOR_KEYS
+        self.sensors = encoder.sensors
+        observations = [*self.sensors, keys.POINTGOAL, keys.PREV_ACTION]
         # registered once (through the TensorDictModule), so the state_dict holds each weight once
-        self.encoder_module = TensorDictModule(
-            encoder, in_keys=[keys.DEPTH, keys.POINTGOAL, keys.PREV_ACTION], out_keys=[TRUNK_FEATURES]
-        )
+        self.encoder_module = TensorDictModule(encoder, in_keys=observations, out_keys=[TRUNK_FEATURES])
         self.lstm = LSTMModule(
             input_size=encoder.out_features,
             hidden_size=variant.hidden_size,
@@ -97,12 +129,12 @@ class RecurrentTrunk(TensorDictModuleBase):
             elif "bias" in name:
                 nn.init.zeros_(param)
         self.hidden_size = variant.hidden_size
-        self.in_keys = [keys.DEPTH, keys.POINTGOAL, keys.PREV_ACTION, keys.IS_INIT, RECURRENT_STATE_H, RECURRENT_STATE_C]
+        self.in_keys = [*observations, keys.IS_INIT, RECURRENT_STATE_H, RECURRENT_STATE_C]
         self.out_keys = [keys.LATENT, ("next", RECURRENT_STATE_H), ("next", RECURRENT_STATE_C)]
 
     @property
     def encoder(self) -> ObservationEncoder:
-        """The observation encoders (depth, point goal, previous action)."""
+        """The observation encoders (the sensors, point goal, previous action)."""
         return self.encoder_module.module
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:

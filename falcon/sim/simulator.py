@@ -2,8 +2,9 @@
 
 One :class:`SocialNavSimulator` steps every sub-environment at once: robot motion
 on the navigation grids, the ORCA crowd, swept human-collision checks, geodesic
-progress, termination, SPEC §8 metrics and the depth camera. It knows nothing of
-torch; :class:`falcon.envs.socialnav_env.SocialNavEnv` wraps it for TorchRL and
+progress, termination, SPEC §8 metrics and the sensors ``env.sensors`` names (the
+depth camera, the planar lidar). It knows nothing of torch;
+:class:`falcon.envs.socialnav_env.SocialNavEnv` wraps it for TorchRL and
 :mod:`falcon.envs.gym_env` for gymnasium.
 """
 
@@ -15,16 +16,21 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from falcon import keys
 from falcon.sim.crowd.crowd import Crowd, CrowdConfig
 from falcon.sim.camera.depth import DepthRenderer
+from falcon.sim.camera.lidar import LidarScanner
 from falcon.sim.metrics import EpisodeMetricsAccumulator, MetricsConfig
 from falcon.sim.robot import STOP, RobotConfig, RobotMotion, human_collisions
 from falcon.errors import FalconInputError
-from falcon.sim.config import SimConfig
+from falcon.sim.config import SENSORS, SimConfig
 from falcon.sim.episode_cache import EpisodeCache
+from falcon.sim.episodes.episodes import human_attention
 from falcon.sim.jit_cache import announce_kernel_compilation
 
 log = logging.getLogger(__name__)
+
+_LIDAR_NOISE_STREAM = 1  # the lidar noise's own stream of the seed: noise on or off, a seed draws the same episodes
 
 
 @dataclass
@@ -67,11 +73,20 @@ class SocialNavSimulator:
         b, m = cfg.num_envs, cfg.max_humans
         self.num_envs, self.max_humans, self.horizon = b, m, cfg.future_horizon
         self.rng = np.random.default_rng(seed)
+        self.lidar_rng = np.random.default_rng((seed, _LIDAR_NOISE_STREAM))
         announce_kernel_compilation()  # a cold numba cache's compile (here and at the first step) says so
         self.motion = RobotMotion(world.navgrids, self.robot_cfg)
-        self.crowd = Crowd(b, m, crowd or CrowdConfig(dt=cfg.dt, avoid_robot=cfg.humans_avoid_robot))
-        self.renderer = DepthRenderer([s.mesh for s in world.scenes], resolution=cfg.resolution,
-                                      num_threads=cfg.renderer_threads, backend=cfg.renderer_backend)
+        self._robot_seen = cfg.robot_sight == "orca"  # env.humans_see_robot: the robot is an agent of the humans' ORCA
+        self.crowd = Crowd(b, m, crowd or CrowdConfig(dt=cfg.dt, avoid_robot=self._robot_seen,
+                                                      robot_radius=self.robot_cfg.radius,
+                                                      robot_responsibility=cfg.robot_responsibility))
+        meshes = [s.mesh for s in world.scenes]
+        self.sensors = tuple(k for k in SENSORS if k in cfg.sensors)  # env.sensors in the one order of keys.SENSOR_KEYS
+        self.renderer = DepthRenderer(meshes, resolution=cfg.resolution, num_threads=cfg.renderer_threads,
+                                      backend=cfg.renderer_backend) if keys.DEPTH in self.sensors else None
+        self.lidar = LidarScanner(meshes, beams=cfg.lidar_beams, max_range=cfg.lidar_range, height=cfg.lidar_height,
+                                  noise_std=cfg.lidar_noise_std, num_threads=cfg.renderer_threads,
+                                  share=self.renderer) if keys.LIDAR in self.sensors else None
         self.metrics = EpisodeMetricsAccumulator(b, MetricsConfig(
             success_distance=cfg.success_distance, personal_space=cfg.psc_distance,
             collision_distance=self.robot_cfg.radius + self.crowd.cfg.human_radius,
@@ -95,13 +110,15 @@ class SocialNavSimulator:
         self.success = np.zeros(b, dtype=bool)
         self.terminated = np.zeros(b, dtype=bool)
         self.truncated = np.zeros(b, dtype=bool)
-        self.depth = np.ones((b, cfg.resolution, cfg.resolution), np.float32)
+        self.depth = np.ones((b, cfg.resolution, cfg.resolution), np.float32) if self.renderer is not None else None
+        self.lidar_scan = np.ones((b, cfg.lidar_beams), np.float32) if self.lidar is not None else None
         self._every = np.arange(b)
 
     # --- episodes ------------------------------------------------------------------
     def seed(self, seed: int) -> None:
         """Reseed the episode sampler and the crowd's randomness; restart sequential order."""
         self.rng = np.random.default_rng(seed)
+        self.lidar_rng = np.random.default_rng((seed, _LIDAR_NOISE_STREAM))
         self._next_episode = 0
 
     def _pick_episodes(self, n: int) -> np.ndarray:
@@ -149,7 +166,10 @@ class SocialNavSimulator:
             speeds = [np.zeros(0) for _ in eps]
         grids = [self.world.navgrids[s] for s in self.scene_index[envs]]
         obstacles = [self.world.obstacle_sets[s] for s in self.scene_index[envs]]
-        self.crowd.reset(envs, grids, obstacles, waypoints, speeds, self.rng)
+        distracted = None  # env.distracted_fraction: humans whose attention (episode file or derived) is below it
+        if self._robot_seen and self.cfg.distracted_fraction > 0:
+            distracted = [human_attention(e)[: len(w)] < self.cfg.distracted_fraction for e, w in zip(eps, waypoints)]
+        self.crowd.reset(envs, grids, obstacles, waypoints, speeds, self.rng, distracted)
         # ℓ* is the geodesic start distance on this simulator's own grid.
         self.metrics.reset(mask, self.pose[:, :2], self.geodesic)
         self._render(envs)
@@ -160,7 +180,7 @@ class SocialNavSimulator:
         p0 = self.pose[:, :2].copy()
         self.pose, self.static_collision = self.motion.step(self.pose, actions, self.scene_index)
         q0 = self.crowd.positions.copy()
-        self.crowd.step(self.cfg.dt, robot_pos=self.pose[:, :2] if self.cfg.humans_avoid_robot else None)
+        self.crowd.step(self.cfg.dt, robot_pos=self.pose[:, :2] if self._robot_seen else None)
         hits = human_collisions(p0, self.pose[:, :2], q0, self.crowd.positions, self.crowd.mask,
                                 robot_radius=self.robot_cfg.radius, human_radius=self.crowd.cfg.human_radius)
         self.human_collision = hits.any(axis=-1)
@@ -184,6 +204,10 @@ class SocialNavSimulator:
     def _render(self, envs: np.ndarray) -> None:
         if len(envs) == 0:
             return
+        if self.lidar is not None:
+            self._scan(envs)
+        if self.renderer is None:
+            return
         if len(envs) == self.num_envs:
             self.renderer.render(self.scene_index, self.pose, self._floor_z[self.scene_index],
                                  self.crowd.positions, self.crowd.mask, out=self.depth)
@@ -191,6 +215,22 @@ class SocialNavSimulator:
             self.depth[envs] = self.renderer.render(self.scene_index[envs], self.pose[envs],
                                                     self._floor_z[self.scene_index[envs]],
                                                     self.crowd.positions[envs], self.crowd.mask[envs])
+
+    def _scan(self, envs: np.ndarray) -> None:
+        if len(envs) == self.num_envs:
+            self.lidar.scan(self.scene_index, self.pose, self._floor_z[self.scene_index], self.crowd.positions,
+                            self.crowd.mask, rng=self.lidar_rng, out=self.lidar_scan)
+        else:
+            self.lidar_scan[envs] = self.lidar.scan(self.scene_index[envs], self.pose[envs],
+                                                    self._floor_z[self.scene_index[envs]], self.crowd.positions[envs],
+                                                    self.crowd.mask[envs], rng=self.lidar_rng)
+
+    def close(self) -> None:
+        """Stop the sensors' worker threads (and free a GL context); idempotent."""
+        if self.lidar is not None:
+            self.lidar.close()
+        if self.renderer is not None:
+            self.renderer.close()
 
     # --- views -----------------------------------------------------------------------
     @property

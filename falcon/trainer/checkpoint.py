@@ -29,8 +29,8 @@ from torch import nn
 
 from falcon import pretrained
 from falcon.atomic import torch_save as atomic_torch_save
-from falcon.checkpoints import (FULL_FORMAT, first_mismatch, load_policy_checkpoint, load_state_dict_exactly,
-                                policy_file_name, policy_payload, read_checkpoint)
+from falcon.checkpoints import (FULL_FORMAT, check_sensors, first_mismatch, load_policy_checkpoint,
+                                load_state_dict_exactly, policy_file_name, policy_payload, read_checkpoint)
 from falcon.errors import FalconInputError
 
 log = logging.getLogger(__name__)
@@ -62,7 +62,8 @@ def scratch_reason(cfg) -> str:
 def init_policy_from(net, path: str | os.PathLike, reset_critic: bool = True) -> dict:
     """Loads pretrained weights into ``net`` (PointNav pretraining -> SocialNav).
 
-    Every tensor the two share by name must have the same shape, else one
+    The checkpoint must read the network's sensors (``env.sensors``) and
+    every tensor the two share by name must have the same shape, else one
     :class:`FalconInputError` names the first that differs and both shapes (a
     checkpoint of another model or ``env.resolution``). Names only one side
     has are skipped (the checkpoint's) or kept fresh (the network's); with
@@ -70,7 +71,9 @@ def init_policy_from(net, path: str | os.PathLike, reset_critic: bool = True) ->
     release resets the critic when fine-tuning, SPEC §7). Returns the lists
     ``loaded``, ``skipped`` (name: reason) and ``missing``.
     """
-    source = load_policy_checkpoint(path)["network"]
+    payload = load_policy_checkpoint(path)
+    check_sensors(payload, net.sensors, path=path, field="init_from")  # (else shared LSTM names would load silently)
+    source = payload["network"]
     target = net.state_dict()
     shared = {name: tensor for name, tensor in source.items() if name in target}
     problem = first_mismatch({name: target[name] for name in shared}, shared)

@@ -7,7 +7,9 @@ is the displacement that its *plan* (path, speed, rest) would make in one step,
 divided by ``dt``; ORCA (:mod:`falcon.sim.crowd.orca`) between the humans of a
 sub-environment and the scene's obstacles turns it into the actual velocity.
 With ``avoid_robot`` the robot is one more ORCA agent that the humans avoid
-(it is not moved by the crowd).
+(it is not moved by the crowd), each taking ``robot_responsibility`` of the
+avoiding (ORCA's reciprocal 0.5 between humans); a *distracted* human (set at
+reset) solves its ORCA without the robot among its neighbours.
 
 Futures are time-indexed: the positions at ``t + k dt`` (k = 1..H) that the
 plan gives from the current state, including the remaining rest, ignoring
@@ -28,7 +30,8 @@ import numba as nb
 import numpy as np
 
 from falcon.sim.crowd.obstacles import EMPTY_PACK, ObstaclePack, ObstacleSet
-from falcon.sim.crowd.orca import OrcaParams, _orca_env, pack_args, params_args
+from falcon.sim.crowd.orca import OrcaParams, pack_args, params_args
+from falcon.sim.crowd.robot_agent import orca_humans
 from falcon.errors import FalconInputError
 
 log = logging.getLogger(__name__)
@@ -47,6 +50,7 @@ class CrowdConfig:
     rest_range_s: tuple[float, float] = (0.0, 3.0)  # s, rest at goal 1 drawn uniformly per human per episode
     avoid_robot: bool = False  # humans treat the robot as an ORCA agent (it does not reciprocate)
     robot_radius: float = 0.25  # m, the robot's ORCA disc when avoid_robot
+    robot_responsibility: float = 0.5  # share of avoiding a human takes on against the robot, in (0, 1] (0.5: ORCA's)
     waypoint_radius: float = 0.2  # m, a waypoint is passed within max(this, one step of walking)
     goal_radius: float = 0.2  # m, a goal counts as reached within this when avoidance kept a human off it
     path_clearance: float = 0.1  # m kept between a human's disc and obstacles when planning paths (>= 0)
@@ -62,6 +66,9 @@ class CrowdConfig:
                 raise FalconInputError(f"must be a number > 0, got {value!r}", field=f"crowd.{name}")
         if not (isinstance(self.path_clearance, (int, float)) and self.path_clearance >= 0):
             raise FalconInputError(f"must be a number >= 0, got {self.path_clearance!r}", field="crowd.path_clearance")
+        share = self.robot_responsibility
+        if isinstance(share, bool) or not (isinstance(share, (int, float)) and 0 < share <= 1):
+            raise FalconInputError(f"must be a number in (0, 1], got {share!r}", field="crowd.robot_responsibility")
         lo_hi = tuple(self.rest_range_s)
         if len(lo_hi) != 2 or not (0 <= lo_hi[0] <= lo_hi[1]):
             raise FalconInputError(f"must be [min, max] seconds with 0 <= min <= max, got {self.rest_range_s!r}",
@@ -108,14 +115,15 @@ def _advance(path, n_pts, g1, px, py, idx, phase, rest_left, speed, tau):
 
 
 @nb.njit(cache=True)
-def _crowd_env(b, m_humans, plan, behaviour, orca_state, scratch, set_ids, obst, params):
+def _crowd_env(b, m_humans, plan, behaviour, orca_state, scratch, set_ids, obst, params, robot):
     """One step of sub-environment ``b``: plan -> ORCA -> move -> update schedules.
 
     ``plan`` = (path, n_pts, g1, speed, wp, phase, rest_left); ``behaviour`` =
     (waypoint_radius, goal_radius, on_plan_tol); ``orca_state`` = (pos, vel, pref,
     radius, max_speed, active) with the robot in the last slot; ``scratch`` =
     (planned, plan_state, plan_rest, new_vel, feasible); ``obst``/``params`` as in
-    :func:`falcon.sim.crowd.orca.pack_args` / ``params_args`` (dt is ``params[4]``).
+    :func:`falcon.sim.crowd.orca.pack_args` / ``params_args`` (dt is ``params[4]``);
+    ``robot`` as in :func:`~falcon.sim.crowd.robot_agent.orca_humans`.
     """
     path, n_pts, g1, speed, wp, phase, rest_left = plan
     waypoint_radius, goal_radius, on_plan_tol = behaviour
@@ -134,7 +142,7 @@ def _crowd_env(b, m_humans, plan, behaviour, orca_state, scratch, set_ids, obst,
         plan_rest[b, m] = qr
         pref[b, m, 0] = (qx - pos[b, m, 0]) / dt
         pref[b, m, 1] = (qy - pos[b, m, 1]) / dt
-    _orca_env(b, pos, vel, pref, radius, max_speed, active, set_ids, obst, params, new_vel, feasible)
+    orca_humans(b, m_humans, orca_state, new_vel, feasible, robot, set_ids, obst, params)
     for m in range(m_humans):
         if not active[b, m]:
             continue
@@ -170,9 +178,9 @@ def _crowd_env(b, m_humans, plan, behaviour, orca_state, scratch, set_ids, obst,
 def _make_step(parallel):
     loop = nb.prange if parallel else range
 
-    def crowd_step(m_humans, plan, behaviour, orca_state, scratch, set_ids, obst, params):
+    def crowd_step(m_humans, plan, behaviour, orca_state, scratch, set_ids, obst, params, robot):
         for b in loop(orca_state[0].shape[0]):
-            _crowd_env(b, m_humans, plan, behaviour, orca_state, scratch, set_ids, obst, params)
+            _crowd_env(b, m_humans, plan, behaviour, orca_state, scratch, set_ids, obst, params, robot)
 
     return nb.njit(cache=True, parallel=parallel)(crowd_step)
 
@@ -201,7 +209,8 @@ class Crowd:
     Attributes (views, updated in place): ``positions`` (B, M, 2) m, ``velocities``
     (B, M, 2) m/s, ``mask`` (B, M) bool (present humans), ``phase`` (B, M)
     (0 walking to goal 1, 1 resting, 2 walking to goal 2, 3 done), ``speeds``
-    (B, M) m/s, ``goals`` (B, M, 3, 2) start, goal 1, goal 2.
+    (B, M) m/s, ``goals`` (B, M, 3, 2) start, goal 1, goal 2, ``distracted`` (B, M)
+    bool (humans who ignore the robot under ``avoid_robot``).
     """
 
     def __init__(self, num_envs: int, max_humans: int = 6, cfg: CrowdConfig | None = None):
@@ -222,6 +231,9 @@ class Crowd:
         self._active = np.zeros((b, n), bool)
         self._new_vel = np.zeros((b, n, 2))
         self._feasible = np.ones((b, n), bool)
+        self._distracted = np.zeros((b, n), bool)  # the robot's slot is never distracted
+        self._seen_vel = np.zeros((b, n, 2))
+        self._seen_feasible = np.ones((b, n), bool)
         self._planned = np.zeros((b, n, 2))
         self._plan_state = np.zeros((b, n, 2), np.int64)
         self._plan_rest = np.zeros((b, n))
@@ -255,37 +267,48 @@ class Crowd:
     def mask(self) -> np.ndarray:
         return self._active[:, : self.max_humans]
 
+    @property
+    def distracted(self) -> np.ndarray:
+        return self._distracted[:, : self.max_humans]
+
     def planned_path(self, env: int, human: int) -> np.ndarray:
         """``(K, 2)`` the human's full planned polyline start -> goal 1 -> goal 2."""
         return np.concatenate([self.goals[env, human, :1], self.path[env, human, : self.path_len[env, human]]])
 
     # --- reset ---------------------------------------------------------------------
     def reset(self, env_ids, navgrids: Sequence, obstacle_sets: Sequence, waypoints: Sequence,
-              speeds: Sequence, rng: np.random.Generator) -> None:
+              speeds: Sequence, rng: np.random.Generator, distracted: Sequence | None = None) -> None:
         """Start new episodes in sub-environments ``env_ids`` only.
 
         ``navgrids[i]``, ``obstacle_sets[i]`` (an :class:`ObstacleSet` or ``None``),
         ``waypoints[i]`` ``(n_i, 3, 2)`` (start, goal 1, goal 2 per human, metres)
         and ``speeds[i]`` ``(n_i,)`` (m/s) belong to ``env_ids[i]``. Rest times are
-        drawn from ``rng``.
+        drawn from ``rng``. ``distracted[i]`` ``(n_i,)`` bool marks the humans who
+        ignore the robot (None: none does).
         """
         env_ids = np.asarray(env_ids, dtype=np.int64).reshape(-1)
         k = len(env_ids)
-        if any(len(x) != k for x in (navgrids, obstacle_sets, waypoints, speeds)):
-            raise FalconInputError(f"navgrids, obstacle_sets, waypoints and speeds need one entry per env ({k})",
-                                   field="crowd.reset")
+        if distracted is None:
+            distracted = [np.zeros(len(w), bool) for w in waypoints]
+        if any(len(x) != k for x in (navgrids, obstacle_sets, waypoints, speeds, distracted)):
+            raise FalconInputError(f"navgrids, obstacle_sets, waypoints, speeds and distracted need one entry per env "
+                                   f"({k})", field="crowd.reset")
         if k and (env_ids.min() < 0 or env_ids.max() >= self.num_envs):
             raise FalconInputError(f"env ids must lie in 0..{self.num_envs - 1}, got {env_ids.tolist()}",
                                    field="crowd.reset.env_ids")
         lo, hi = self.cfg.rest_range_s
         m_max = self.max_humans
-        for e, grid, obst, wps, spd in zip(env_ids, navgrids, obstacle_sets, waypoints, speeds):
+        for e, grid, obst, wps, spd, away in zip(env_ids, navgrids, obstacle_sets, waypoints, speeds, distracted):
             wps = np.asarray(wps, dtype=np.float64).reshape(-1, 3, 2)
             spd = np.asarray(spd, dtype=np.float64).reshape(-1)
+            away = np.asarray(away, dtype=bool).reshape(-1)
             n = len(wps)
             if n > m_max or len(spd) != n or not np.all(spd > 0):
                 raise FalconInputError(f"env {e}: {n} humans (max {m_max}) need {n} speeds > 0 m/s, got {spd.tolist()}",
                                        field="crowd.reset.waypoints")
+            if len(away) != n:
+                raise FalconInputError(f"env {e}: {n} humans need {n} distracted flags, got {len(away)}",
+                                       field="crowd.reset.distracted")
             paths = [self._plan(grid, w) for w in wps]
             need = max([len(a) + len(b) for a, b in paths], default=1)
             if need > self.path.shape[2]:
@@ -302,6 +325,7 @@ class Crowd:
             self.path_len[e] = 1
             self.goal1_index[e] = 0
             self.waypoint[e] = 0
+            self._distracted[e] = False
             rest = rng.uniform(lo, hi, n) if n else np.zeros(0)
             for h, (a, b) in enumerate(paths):
                 self.path[e, h, : len(a)] = a
@@ -316,6 +340,7 @@ class Crowd:
             self.rest[e, :n] = rest
             self.rest_left[e, :n] = rest
             self.phase[e, :n] = WALK_TO_GOAL1
+            self._distracted[e, :n] = away
             self._sets[e] = obst
             self._robot_prev_valid[e] = False
         self._repack()
@@ -413,8 +438,9 @@ class Crowd:
         behaviour = (float(self.cfg.waypoint_radius), float(self.cfg.goal_radius), _ON_PLAN_TOL)
         orca_state = (self._pos, self._vel, self._pref, self._radius, self._max_speed, self._active)
         scratch = (self._planned, self._plan_state, self._plan_rest, self._new_vel, self._feasible)
+        robot = (self._distracted, float(self.cfg.robot_responsibility), self._seen_vel, self._seen_feasible)
         kernel(m, plan, behaviour, orca_state, scratch, self._set_index, pack_args(self._pack),
-               params_args(self.cfg.orca, dt))
+               params_args(self.cfg.orca, dt), robot)
 
     # --- futures -------------------------------------------------------------------
     def futures(self, horizon: int, dt: float | None = None) -> np.ndarray:

@@ -30,6 +30,7 @@ import numpy as np
 from falcon.sim.crowd.obstacles import EMPTY_PACK, ObstaclePack, ObstacleSet
 from falcon.sim.crowd.orca_lines import agent_lines, obstacle_lines
 from falcon.sim.crowd.orca_lp import linear_program2, linear_program3
+from falcon.sim.crowd.orca_neighbors import NEIGHBOR_SEARCHES, build_grid, grid_min_agents, neighbor_scratch
 from falcon.errors import FalconInputError
 
 
@@ -44,6 +45,9 @@ class OrcaParams:
     # an agent heading at a wall d metres away may approach it at only (d - radius) / time_horizon_obst.
     time_horizon_obst: float = 0.5
     time_step: float = 0.25  # s, simulation step (the collision case uses 1 / time_step)
+    # How agent neighbours are found (same neighbours either way): "grid" (a uniform grid built per step),
+    # "scan" (every agent), "auto" (the grid from the measured crossover; see falcon.sim.crowd.orca_neighbors).
+    neighbor_search: str = "auto"
 
     def __post_init__(self):
         for name in ("neighbor_dist", "time_horizon", "time_horizon_obst", "time_step"):
@@ -52,17 +56,21 @@ class OrcaParams:
                 raise FalconInputError(f"must be a finite number > 0, got {value!r}", field=f"orca.{name}")
         if not (isinstance(self.max_neighbors, (int, np.integer)) and self.max_neighbors >= 0):
             raise FalconInputError(f"must be an integer >= 0, got {self.max_neighbors!r}", field="orca.max_neighbors")
+        if self.neighbor_search not in NEIGHBOR_SEARCHES:
+            raise FalconInputError(f"must be one of {', '.join(NEIGHBOR_SEARCHES)}, got {self.neighbor_search!r}",
+                                   field="orca.neighbor_search")
 
 
 @nb.njit(cache=True, inline="always")
-def _orca_env(b, pos, vel, pref, radius, max_speed, active, set_ids, obst, params, out, feasible):
+def _orca_env(b, pos, vel, pref, radius, max_speed, active, set_ids, obst, params, out, feasible, robot, robot_share):
     """New velocities of every agent of batch element ``b`` (written to ``out[b]``).
 
     ``obst`` is :func:`pack_args`, ``params`` :func:`params_args`.
     ``feasible[b, i]`` is set False where the 2D program failed and the 3D
     fallback chose the least-bad velocity (ORCA's guarantee does not hold there).
+    Agent ``robot`` (-1: none) is avoided with the share ``robot_share`` (see :func:`agent_lines`).
     """
-    neighbor_dist, max_neighbors, th, tho, dt = params
+    neighbor_dist, max_neighbors, th, tho, dt, grid_min = params
     max_verts = obst[-1]
     n_agents = pos.shape[1]
     cap = max_verts + n_agents + 1
@@ -71,8 +79,9 @@ def _orca_env(b, pos, vel, pref, radius, max_speed, active, set_ids, obst, param
     cand_d = np.empty(max_verts + 1)
     cand_e = np.empty(max_verts + 1, np.int64)
     stack = np.empty(2 * max_verts + 2, np.int64)
-    nb_d = np.empty(n_agents + 1)
-    nb_j = np.empty(n_agents + 1, np.int64)
+    use_grid = max_neighbors > 0 and n_agents >= grid_min
+    nb_d, nb_j = neighbor_scratch(n_agents, use_grid)
+    on_grid = use_grid and build_grid(b, pos, active, n_agents, neighbor_dist, nb_d, nb_j)
     set_id = set_ids[b]
     for i in range(n_agents):
         feasible[b, i] = True
@@ -83,7 +92,7 @@ def _orca_env(b, pos, vel, pref, radius, max_speed, active, set_ids, obst, param
         n_obst = obstacle_lines(pos[b, i, 0], pos[b, i, 1], vel[b, i, 0], vel[b, i, 1], radius[b, i],
                                 max_speed[b, i], tho, set_id, obst, lines, cand_d, cand_e, stack)
         n = agent_lines(b, i, pos, vel, radius, active, n_agents, neighbor_dist, max_neighbors,
-                        th, dt, lines, n_obst, nb_d, nb_j)
+                        th, dt, lines, n_obst, nb_d, nb_j, on_grid, robot, robot_share)
         fail, rx, ry = linear_program2(lines, n, max_speed[b, i], pref[b, i, 0], pref[b, i, 1], False, 0.0, 0.0)
         if fail < n:
             feasible[b, i] = False
@@ -97,7 +106,7 @@ def _make_batch(parallel):
 
     def orca_batch(pos, vel, pref, radius, max_speed, active, set_ids, obst, params, out, feasible):
         for b in loop(pos.shape[0]):
-            _orca_env(b, pos, vel, pref, radius, max_speed, active, set_ids, obst, params, out, feasible)
+            _orca_env(b, pos, vel, pref, radius, max_speed, active, set_ids, obst, params, out, feasible, -1, 0.5)
 
     return nb.njit(cache=True, parallel=parallel)(orca_batch)
 
@@ -113,9 +122,14 @@ def pack_args(pack: ObstaclePack) -> tuple:
 
 
 def params_args(params: OrcaParams, dt: float | None = None) -> tuple:
-    """``(neighbor_dist, max_neighbors, time_horizon, time_horizon_obst, dt)`` as the kernels take them."""
+    """``(neighbor_dist, max_neighbors, time_horizon, time_horizon_obst, dt, grid_min_agents)`` for the kernels.
+
+    The neighbour search is an integer (the agent slots from which the grid is
+    used), so every ``neighbor_search`` runs the same compiled, cached kernel.
+    """
     return (float(params.neighbor_dist), int(params.max_neighbors), float(params.time_horizon),
-            float(params.time_horizon_obst), float(params.time_step if dt is None else dt))
+            float(params.time_horizon_obst), float(params.time_step if dt is None else dt),
+            int(grid_min_agents(params.neighbor_search)))
 
 
 def orca_batch_kernel(parallel: bool = False):

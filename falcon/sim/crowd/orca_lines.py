@@ -5,8 +5,9 @@
   collisions with a vertex or an edge, oblique views, convex / non-convex
   vertices, already-covered edges, legs and foreign legs (horizon ``tho``).
 - :func:`agent_lines`: the ``max_neighbors`` nearest active agents within
-  ``neighbor_dist`` and their reciprocal lines (horizon ``th``; overlapping
-  pairs use the cut-off circle of one time step ``dt``).
+  ``neighbor_dist`` (:mod:`falcon.sim.crowd.orca_neighbors`) and their
+  reciprocal lines (horizon ``th``; overlapping pairs use the cut-off circle of
+  one time step ``dt``).
 
 Lines are rows ``[px, py, dx, dy]`` of a scratch array, obstacle lines first.
 """
@@ -18,6 +19,7 @@ import math
 import numba as nb
 
 from falcon.sim.crowd.orca_lp import RVO_EPSILON, det
+from falcon.sim.crowd.orca_neighbors import grid_neighbors, scan_neighbors
 
 
 @nb.njit(cache=True, inline="always")
@@ -267,29 +269,21 @@ def obstacle_lines(px, py, vx, vy, r, max_speed, tho, set_id, obst, lines, cand_
 
 @nb.njit(cache=True, inline="always")
 def agent_lines(b, i, pos, vel, radius, active, n_agents, neighbor_dist, max_neighbors, th, dt,
-                 lines, n, nb_d, nb_j):
-    """Append the agent ORCA lines of agent ``i`` (rows of one batch element); returns the new count."""
+                 lines, n, nb_d, nb_j, on_grid, robot, robot_share):
+    """Append the agent ORCA lines of agent ``i`` (rows of one batch element); returns the new count.
+
+    ``nb_d`` / ``nb_j`` are :func:`~falcon.sim.crowd.orca_neighbors.neighbor_scratch`; where
+    ``on_grid`` they hold this batch element's grid (``build_grid``), which gives the scan's neighbours.
+    Against agent ``robot`` (-1: none) the agent takes ``robot_share`` of the avoiding, not ORCA's half.
+    """
     px = pos[b, i, 0]
     py = pos[b, i, 1]
-    range_sq = neighbor_dist * neighbor_dist
     n_nb = 0
     if max_neighbors > 0:
-        for j in range(n_agents):
-            if j == i or not active[b, j]:
-                continue
-            d = (px - pos[b, j, 0]) ** 2 + (py - pos[b, j, 1]) ** 2
-            if d < range_sq:
-                if n_nb < max_neighbors:
-                    n_nb += 1
-                k = n_nb - 1
-                while k > 0 and d < nb_d[k - 1]:
-                    nb_d[k] = nb_d[k - 1]
-                    nb_j[k] = nb_j[k - 1]
-                    k -= 1
-                nb_d[k] = d
-                nb_j[k] = j
-                if n_nb == max_neighbors:
-                    range_sq = nb_d[n_nb - 1]
+        if on_grid:
+            n_nb = grid_neighbors(b, i, pos, n_agents, neighbor_dist, max_neighbors, nb_d, nb_j)
+        else:
+            n_nb = scan_neighbors(b, i, pos, active, n_agents, neighbor_dist, max_neighbors, nb_d, nb_j)
     inv_th = 1.0 / th
     for q in range(n_nb):
         j = nb_j[q]
@@ -338,8 +332,8 @@ def agent_lines(b, i, pos, vel, radius, active, n_agents, neighbor_dist, max_nei
             dy = -uwx
             ux = (cr * inv_dt - wl) * uwx
             uy = (cr * inv_dt - wl) * uwy
-        lines[n, 0] = vel[b, i, 0] + 0.5 * ux
-        lines[n, 1] = vel[b, i, 1] + 0.5 * uy
+        lines[n, 0] = vel[b, i, 0] + (robot_share if j == robot else 0.5) * ux
+        lines[n, 1] = vel[b, i, 1] + (robot_share if j == robot else 0.5) * uy
         lines[n, 2] = dx
         lines[n, 3] = dy
         n += 1

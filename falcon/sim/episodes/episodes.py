@@ -17,6 +17,11 @@ the project's +y, so ``yaw = pi/2 + angle``. ``scene_id`` is the scene file's
 path relative to the scenes folder, as Habitat writes it. ``human_{i}_speed``
 (m/s) is this project's addition; files without it (the authors') get speeds
 drawn from the episode id and a seed: U(0.8, 1.2) x robot speed (SPEC §3).
+``human_{i}_attention`` (optional, in [0, 1)) decides who ignores the robot
+under ``env.humans_see_robot=orca``: human i is distracted when it is below
+``env.distracted_fraction``. A human without it (every built-in dataset, whose
+cached files stay as they were) gets :func:`default_human_attention`: the i-th
+draw of U[0, 1) seeded by ``ATTENTION_SEED`` and the episode id.
 
 As in Habitat, a split file whose ``episodes`` list is empty reads its episodes
 from the per-scene files in the ``content/`` folder beside it.
@@ -26,10 +31,11 @@ The loader checks every episode and raises one
 field, the value and what is accepted: fields, types and ranges
 (:mod:`falcon.sim.episodes.records`: finite positions, unit quaternions,
 geodesic distance >= 0, goal radius > 0, human speeds in
-``records.HUMAN_SPEED_LIMITS``, counts >= 0, bounded file size), ``scene_id``
-inside the scenes folder (:mod:`falcon.sim.episodes.scene_ids`), the scene
-file present, and start, goal and human waypoints within
-:data:`FLOOR_TOLERANCE` of the scene's floor and on one navigable island.
+``records.HUMAN_SPEED_LIMITS``, counts >= 0, bounded file size), human
+attention in [0, 1), ``scene_id`` inside the scenes folder
+(:mod:`falcon.sim.episodes.scene_ids`), the scene file present, and start,
+goal and human waypoints within :data:`FLOOR_TOLERANCE` of the scene's floor
+and on one navigable island.
 """
 
 from __future__ import annotations
@@ -50,6 +56,8 @@ from falcon.atomic import write_bytes
 from falcon.sim.episodes.records import (
     DEFAULT_GOAL_RADIUS,
     Record,
+    brief,
+    is_finite,
     parse_record,
     read_episode_records,
 )
@@ -61,6 +69,7 @@ HUMAN_SPEED_RANGE = (0.8, 1.2)  # x robot speed, SPEC §3
 # A start, goal or human waypoint may lie this far (m) above or below the scene's
 # floor: Habitat's navmesh sits within ~0.2 m of the floor mesh, and the grid has one floor.
 FLOOR_TOLERANCE = 0.5
+ATTENTION_SEED = 0xA77E  # with the episode id, seeds the attention of humans a file does not record
 
 
 @dataclass(eq=False)
@@ -78,6 +87,7 @@ class Episode:
     human_speeds: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (n,) m/s
     floor_z: float = 0.0  # m, project-frame height of the points (the floor)
     goal_radius: float = DEFAULT_GOAL_RADIUS  # m, written as goals[0].radius
+    human_attention: np.ndarray | None = None  # (n,) in [0, 1) as the file records it; None: derived (human_attention)
 
     @property
     def human_num(self) -> int:
@@ -111,6 +121,19 @@ def default_human_speeds(episode_id: str, n: int, seed: int = 0, robot_speed: fl
     return rng.uniform(*HUMAN_SPEED_RANGE, size=n) * robot_speed
 
 
+def default_human_attention(episode_id: str, n: int) -> np.ndarray:
+    """(n,) attention in [0, 1) for a file without it: human i's is the i-th draw seeded by the episode id."""
+    rng = np.random.default_rng([ATTENTION_SEED, zlib.crc32(str(episode_id).encode())])
+    return rng.random(n)
+
+
+def human_attention(ep: Episode) -> np.ndarray:
+    """(n,) the episode's human attention: recorded in its file, else :func:`default_human_attention`."""
+    if ep.human_attention is not None:
+        return np.asarray(ep.human_attention, dtype=np.float64)
+    return default_human_attention(ep.episode_id, ep.human_num)
+
+
 # --- writing --------------------------------------------------------------------------
 def _point(scene, xy, z) -> list[float]:
     return [float(v) + 0.0 for v in scene.to_file_frame(np.array([xy[0], xy[1], z]))]
@@ -124,6 +147,8 @@ def episode_to_json(ep: Episode, scene) -> dict:
             info[f"human_{i}_waypoint_{w}_position"] = _point(scene, ep.human_waypoints[i, w], ep.floor_z)
         info[f"human_{i}_waypoint_0_rotation"] = yaw_to_quaternion(float(ep.human_start_yaw[i]), scene.to_project)
         info[f"human_{i}_speed"] = float(ep.human_speeds[i])
+        if ep.human_attention is not None:  # only where recorded: files of built-in datasets stay as they were
+            info[f"human_{i}_attention"] = float(ep.human_attention[i])
     return {
         "episode_id": str(ep.episode_id),
         "scene_id": ep.scene_id,
@@ -196,6 +221,8 @@ def load_episodes(
     scenes = {} if scenes is None else scenes
     navgrids = {} if navgrids is None else navgrids
     parsed = [parse_record(f, k, raw) for f, k, raw in read_episode_records(path)]
+    for p in parsed:
+        p["attention"] = _attention(p)
     seen: dict[str, Path] = {}
     for p in parsed:  # every id and scene path checked before the first scene is opened
         r: Record = p["record"]
@@ -216,6 +243,25 @@ def load_episodes(
         episodes.append(_to_episode(p, scenes[sid], navgrids[sid], speed_seed, robot_speed))
     log.info("%s: %d episodes on %d scenes", path, len(episodes), len({e.scene_id for e in episodes}))
     return episodes
+
+
+def _attention(p: dict) -> np.ndarray | None:
+    """(n,) the humans' ``info.human_{i}_attention``, derived for a human without it; None when no human has it."""
+    r: Record = p["record"]
+    info = r.raw.get("info", {})
+    n = len(p["waypoints"])
+    names = [f"human_{i}_attention" for i in range(n)]
+    if not any(name in info for name in names):
+        return None
+    values = default_human_attention(p["episode_id"], n)
+    for i, name in enumerate(names):
+        if name in info:
+            value = info[name]
+            if not (is_finite(value) and 0.0 <= value < 1.0):
+                raise r.error(f"info.{name}", f"got {brief(value)}; accepted: a number in [0, 1) (the human ignores "
+                                              "the robot when it is below env.distracted_fraction)")
+            values[i] = float(value)
+    return values
 
 
 def _check_points(p: dict, scene, grid) -> np.ndarray:
@@ -276,4 +322,5 @@ def _to_episode(p: dict, scene, grid, speed_seed: int, robot_speed: float) -> Ep
         human_speeds=speeds,
         floor_z=float(start3[2]),
         goal_radius=p["goal_radius"],
+        human_attention=p["attention"],
     )
