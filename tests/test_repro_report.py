@@ -68,6 +68,8 @@ def test_tables_rows_order_and_finished_runs_only(results):
     assert "| A* | 50.0 [" in table1 and "| oracle | 40 |" in table1
     falcon = next(line for line in table1.splitlines() if line.startswith("| Falcon"))
     assert " ± " in falcon and falcon.endswith("| 3 | 40 |")
+    table2 = block.split("#### Table II, social-proc-home/test")[1].split("####")[0]
+    assert [line.split("|")[1].strip() for line in table2.strip().splitlines()[2:]] == ["PointNav", "Falcon (all)"]
     assert "#### The SCP terms" in block and "| A* | 5.000 | 0.0100 | 0.0200 | 0.0010 | 0.62 % |" in block
 
 

@@ -219,7 +219,7 @@ def render(rows: dict[str, Row]) -> str:
     for dataset in DATASETS:
         title = dataset.replace("_", "/")
         parts += [f"#### Table I, {title}", table(rows, dataset, TABLE_I),
-                  f"#### Table II, {title}", table(rows, dataset, [k for k in rows if k not in BASELINE_LABELS.values()])]
+                  f"#### Table II, {title}", table(rows, dataset, [r.key for r in _ordered(rows) if r.key not in BASELINE_LABELS.values()])]
     parts += ["#### The SCP terms against R_pointnav (social-proc-home/test, mean episode sums)",
               scp_terms(rows, "social-proc-home_test")]
     return "\n\n".join(parts)
