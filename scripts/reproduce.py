@@ -4,9 +4,9 @@
     python scripts/reproduce.py                 # all three steps; run it again to continue an interrupted sweep
     python scripts/reproduce.py --only report   # re-render RESULTS.md's tables and docs/repro_curves.png
 
-1. ``baselines``: A* and ORCA scored once on every episode of social-proc-home/test and social-proc-hall/test
-   (seed 0, the crowds every learned run meets) into ``results/baselines/<policy>/<dataset>_<split>/``;
-   a folder already there is kept.
+1. ``baselines``: A*, ORCA and the shipped start (what every row fine-tunes) scored once on every episode of
+   social-proc-home/test and social-proc-hall/test (seed 0, the crowds every learned run meets) into
+   ``results/baselines/<astar|orca|start>/<dataset>_<split>/``; a folder already there is kept.
 2. ``sweep``: ``falcon-train -m repro=table2`` (conf/repro/table2.yaml: every row x 3 training seeds, two
    runs side by side; a finished run is skipped, an interrupted one resumes).
 3. ``report``: ``falcon-report repro results --write RESULTS.md``.
@@ -24,14 +24,15 @@ from falcon.cli.train_export import eval_folder_name, gzip_episodes
 from falcon.runfiles import SUMMARY_FILE
 
 TEST_SETS = ("social-proc-home/test", "social-proc-hall/test")
-BASELINES = ("astar", "orca")
+BASELINES = {"astar": "astar", "orca": "orca", "start": "pretrained:tiny-64"}  # folder -> falcon-eval policy=
+
 
 
 def baselines(results: Path) -> None:
-    for policy in BASELINES:
+    for folder, policy in BASELINES.items():
         for entry in TEST_SETS:
             dataset, _, split = entry.rpartition("/")
-            out = results / "baselines" / policy / eval_folder_name(entry)
+            out = results / "baselines" / folder / eval_folder_name(entry)
             if (out / SUMMARY_FILE).is_file():
                 print(f"{policy} on {entry}: already in {out}")
                 continue

@@ -4,7 +4,7 @@ Reads the folders a reproduction sweep leaves (``falcon-train -m repro=table2``,
 :mod:`falcon.cli.train_export`) and the baselines' evaluations::
 
     RESULTS/table2/<name>/seed<k>/     run.json, curve.jsonl, eval/<dataset>_<split>/{summary.json, episodes.jsonl.gz}
-    RESULTS/baselines/<astar|orca>/<dataset>_<split>/{summary.json, episodes.jsonl.gz}
+    RESULTS/baselines/<astar|orca|start>/<dataset>_<split>/{summary.json, episodes.jsonl.gz}
 
 Each cell is the mean over training seeds ± their standard deviation (the
 spread of the seeds' own means), with a 95 % bootstrap interval over episodes
@@ -37,8 +37,10 @@ log = logging.getLogger(__name__)
 BEGIN, END = "<!-- repro:begin -->", "<!-- repro:end -->"
 BOOTSTRAP_DRAWS = 2000
 DATASETS = ("social-proc-home_test", "social-proc-hall_test")
-TABLE_I = ("A*", "ORCA", "ablation_proximity", "ablation_pointnav", "ablation_falcon")
-BASELINE_LABELS = {"astar": "A*", "orca": "ORCA"}
+START = "PointNav start (tiny-64, not fine-tuned)"
+TABLE_I = ("A*", "ORCA", START, "ablation_proximity", "ablation_pointnav", "ablation_falcon")
+BASELINE_LABELS = {"astar": "A*", "orca": "ORCA", "start": START}  # results/baselines/<folder>: scored once, seed 0
+ORACLES = ("A*", "ORCA")
 TERMS = ("pointnav", "collision", "proximity", "trajectory")  # the SPEC §4 reward terms, episode sums
 
 
@@ -152,12 +154,12 @@ def table(rows: dict[str, Row], dataset: str, keys=None) -> str:
             cells.append(f"{mean:.1f}{spread} [{lo:.1f}, {hi:.1f}]")
             n_seeds, n_eps = values.shape
         if cells:
-            seeds = "oracle" if row.key in BASELINE_LABELS.values() else str(n_seeds)
+            seeds = "oracle" if row.key in ORACLES else "-" if row.key == START else str(n_seeds)
             lines.append(f"| {row.label} | " + " | ".join(cells) + f" | {seeds} | {n_eps} |")
     return "\n".join(lines)
 
 
-def scp_terms(rows: dict[str, Row], dataset: str, keys=("A*", "ablation_falcon", "ablation_falcon_scp50")) -> str:
+def scp_terms(rows: dict[str, Row], dataset: str, keys=("A*", START, "ablation_falcon", "ablation_falcon_scp50")) -> str:
     """Each reward term's mean episode sum (the penalties as logged, positive: subtracted) against R_pointnav's."""
     lines = ["| Method | R_pointnav | r_coll | r_prox | r_traj | social / R_pointnav |", "|---|---|---|---|---|---|"]
     for row in _ordered(rows, keys):
@@ -219,7 +221,7 @@ def render(rows: dict[str, Row]) -> str:
     for dataset in DATASETS:
         title = dataset.replace("_", "/")
         parts += [f"#### Table I, {title}", table(rows, dataset, TABLE_I),
-                  f"#### Table II, {title}", table(rows, dataset, [r.key for r in _ordered(rows) if r.key not in BASELINE_LABELS.values()])]
+                  f"#### Table II, {title}", table(rows, dataset, [START] + [r.key for r in _ordered(rows) if r.key not in BASELINE_LABELS.values()])]
     parts += ["#### The SCP terms against R_pointnav (social-proc-home/test, mean episode sums)",
               scp_terms(rows, "social-proc-home_test")]
     return "\n\n".join(parts)
