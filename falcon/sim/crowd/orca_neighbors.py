@@ -26,7 +26,8 @@ Which search runs: ``OrcaParams.neighbor_search`` ("auto", "grid", "scan"),
 passed to the kernels by :func:`grid_min_agents` as one integer (batch elements
 with at least that many agent slots use the grid), so every choice runs the one
 compiled, cached kernel. "auto" takes the grid from :data:`AUTO_GRID_MIN_AGENTS`
-slots: the crossover of the "ORCA neighbour search" rows in BENCHMARKS.md.
+slots: the crossover row of BENCHMARKS.md, "ORCA neighbour search: grid against
+scan" (whose open-area rows give the speed-up).
 """
 
 from __future__ import annotations
@@ -37,7 +38,7 @@ import numba as nb
 import numpy as np
 
 NEIGHBOR_SEARCHES = ("auto", "grid", "scan")
-#: Agent slots from which "auto" takes the grid (BENCHMARKS.md, "ORCA neighbour search": the crossover).
+#: Agent slots from which "auto" takes the grid (BENCHMARKS.md, "ORCA neighbour search", the crossover rows).
 AUTO_GRID_MIN_AGENTS = 64
 _NEVER = np.iinfo(np.int64).max  # grid_min_agents of "scan": no batch element has that many slots
 # Cells are this much wider than neighbor_dist, so rounding in a coordinate's cell can never
@@ -52,8 +53,10 @@ def grid_min_agents(search: str) -> int:
     return {"grid": 0, "scan": _NEVER, "auto": AUTO_GRID_MIN_AGENTS}[search]
 
 
-# The grid lives in the neighbour list's two scratch arrays, after the list's n_agents + 1 slots (one
-# buffer each, not a tuple of arrays: each array handed to a kernel per agent costs a reference count).
+# The scan is inlined into the agent loop (called, it ran ~18 % slower at 1,000 agents); the grid's
+# functions are called (inlined, they slowed the 6-human batched ORCA step by ~5 %; measured under load).
+# The grid lives in the neighbour list's own two scratch arrays, after its n_agents + 1 slots, so the
+# scan allocates no more than before.
 # Ints: the list | each agent's cell (-1: not placed) | agents in cell order | nx, ny | each cell's first slot.
 # Floats: the list | positions in cell order (x, y).
 @nb.njit(cache=True, inline="always")
@@ -114,7 +117,7 @@ def scan_neighbors(b, i, pos, active, n_agents, neighbor_dist, max_neighbors, nb
     return n_nb
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def build_grid(b, pos, active, n_agents, neighbor_dist, nb_d, nb_j):
     """Sort the active agents of batch element ``b`` into the grid part of :func:`neighbor_scratch`.
 
@@ -184,7 +187,7 @@ def build_grid(b, pos, active, n_agents, neighbor_dist, nb_d, nb_j):
     return True
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def grid_neighbors(b, i, pos, n_agents, neighbor_dist, max_neighbors, nb_d, nb_j):
     """:func:`scan_neighbors`' list, from the 3 x 3 cells around agent ``i`` of :func:`build_grid`."""
     c = nb_j[_cell_at(n_agents) + i]
