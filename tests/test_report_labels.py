@@ -12,7 +12,8 @@ from falcon.trainer.config import register_configs
 from falcon.trainer.loggers import RunLogger
 
 #: SPEC Table II, top to bottom (the oracle the YAMLs must reproduce)
-TABLE_II = ["PointNav", "+Count", "+Pos", "+Traj", "+SCP", "Count+Pos+Traj", "Falcon (all)", "Proximity-Aware"]
+TABLE_II = ["PointNav", "+Count", "+Pos", "+Traj", "+SCP", "Count+Pos+Traj", "Falcon (all)", "Proximity-Aware",
+            "Falcon, SCP x50 (not the paper's)"]  # (the last: the row beyond the paper, conf/experiment/ablation/falcon_scp50.yaml)
 
 
 def _run(root, name, seed, success, saved: dict | None = None):
