@@ -37,7 +37,7 @@ HUMANS = 6
 TARGET = 1_000_000
 OPEN_SIDE = 100.0  # m, the open area of the neighbour-search rows
 OPEN_SIZES = (50, 200, 1000)  # agents, one batch element
-CROSSOVER_SIZES = (8, 16, 32, 64, 128)  # agents per batch element, at OPEN_SIZES[-1]'s density
+CROSSOVER_SIZES = (8, 16, 32, 64, 128, 256)  # agents per batch element, at OPEN_SIZES[-1]'s density
 CROSSOVER_BATCH = 64
 NEIGHBOR_TARGET_MS = 1.2  # per step of 1,000 agents, default search
 
@@ -208,7 +208,7 @@ def run(quick: bool) -> str:
     scenes = _scenes(quick)
     pool = _episodes(scenes, 3 if quick else 6, rng)
     sizes = (1, 16, 64) if quick else (1, 16, 64, 256)
-    steps, repeats = (4, 3) if quick else (10, 5)
+    steps, repeats = (4, 3) if quick else (10, 9)
     rows = []
     rate64 = None
     for b in sizes:

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from falcon.errors import FalconInputError
-from falcon.sim.crowd.orca import OrcaParams, orca_batch_kernel, orca_step, params_args
+from falcon.sim.crowd.orca import OrcaParams, orca_batch_kernel, orca_step, uses_grid
 from falcon.sim.crowd.orca_neighbors import AUTO_GRID_MIN_AGENTS, grid_min_agents, neighbor_lists
 
 SCAN, GRID = grid_min_agents("scan"), grid_min_agents("grid")
@@ -133,16 +133,23 @@ def test_agents_at_non_finite_positions_are_no_ones_neighbours():
                      sorted_neighbours(far, np.ones((1, 4), bool), 5.0, 10), np.ones((1, 4), bool))
 
 
-def test_every_neighbor_search_runs_the_one_compiled_kernel():
-    pos, active = crowd("open", 100, seed=1)
-    kernel = orca_batch_kernel(False)
-    orca_step(pos, pos * 0.0, pos * 0.01, 0.3, 1.5, active)
-    compiled = len(kernel.signatures)
-    for search in ("scan", "grid", "auto"):
-        orca_step(pos, pos * 0.0, pos * 0.01, 0.3, 1.5, active, params=OrcaParams(neighbor_search=search))
-    assert len(kernel.signatures) == compiled
-    assert {type(params_args(OrcaParams(neighbor_search=s))[5]) for s in ("scan", "grid", "auto")} == {int}
-    assert params_args(OrcaParams())[5] == AUTO_GRID_MIN_AGENTS > 7  # the default crowd (6 humans + robot) scans
+def test_each_search_runs_its_own_kernel_and_the_default_crowd_scans():
+    n = AUTO_GRID_MIN_AGENTS
+    pos, active = crowd("open", n, seed=1)
+    for search, grid in (("scan", False), ("grid", True), ("auto", True)):
+        params = OrcaParams(neighbor_search=search)
+        assert uses_grid(params, n) is grid
+        kernel = orca_batch_kernel(False, grid)
+        assert kernel is orca_batch_kernel(False, grid)  # built once, then reused
+        orca_step(pos, pos * 0.0, pos * 0.01, 0.3, 1.5, active, params=params)
+        compiled = len(kernel.signatures)
+        orca_step(pos, pos * 0.0, pos * 0.01, 0.3, 1.5, active, params=params)
+        assert len(kernel.signatures) == compiled >= 1
+    assert orca_batch_kernel(False, True) is not orca_batch_kernel(False, False)
+    assert not uses_grid(OrcaParams(), 7) and AUTO_GRID_MIN_AGENTS > 7  # the default crowd (6 humans + robot) scans
+    assert uses_grid(OrcaParams(), AUTO_GRID_MIN_AGENTS)
+    assert not uses_grid(OrcaParams(), AUTO_GRID_MIN_AGENTS - 1)
+    assert not uses_grid(OrcaParams(neighbor_search="grid", max_neighbors=0), n)
 
 
 def test_an_unknown_neighbor_search_is_refused_naming_the_choices():

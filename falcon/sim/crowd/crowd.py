@@ -21,6 +21,7 @@ Absent humans have ``mask`` False; their rows hold zeros, which mean nothing.
 
 from __future__ import annotations
 
+import functools
 import logging
 from collections import OrderedDict
 from collections.abc import Sequence
@@ -30,7 +31,7 @@ import numba as nb
 import numpy as np
 
 from falcon.sim.crowd.obstacles import EMPTY_PACK, ObstaclePack, ObstacleSet
-from falcon.sim.crowd.orca import OrcaParams, pack_args, params_args
+from falcon.sim.crowd.orca import OrcaParams, pack_args, params_args, uses_grid
 from falcon.sim.crowd.robot_agent import orca_humans
 from falcon.errors import FalconInputError
 
@@ -114,8 +115,8 @@ def _advance(path, n_pts, g1, px, py, idx, phase, rest_left, speed, tau):
     return px, py, idx, phase, rest_left
 
 
-@nb.njit(cache=True)
-def _crowd_env(b, m_humans, plan, behaviour, orca_state, scratch, set_ids, obst, params, robot):
+@nb.njit(cache=True, inline="always")
+def _crowd_env(b, m_humans, plan, behaviour, orca_state, scratch, set_ids, obst, params, robot, with_grid, with_robot):
     """One step of sub-environment ``b``: plan -> ORCA -> move -> update schedules.
 
     ``plan`` = (path, n_pts, g1, speed, wp, phase, rest_left); ``behaviour`` =
@@ -123,7 +124,7 @@ def _crowd_env(b, m_humans, plan, behaviour, orca_state, scratch, set_ids, obst,
     radius, max_speed, active) with the robot in the last slot; ``scratch`` =
     (planned, plan_state, plan_rest, new_vel, feasible); ``obst``/``params`` as in
     :func:`falcon.sim.crowd.orca.pack_args` / ``params_args`` (dt is ``params[4]``);
-    ``robot`` as in :func:`~falcon.sim.crowd.robot_agent.orca_humans`.
+    ``robot``, ``with_grid`` and ``with_robot`` as in :func:`~falcon.sim.crowd.robot_agent.orca_humans`.
     """
     path, n_pts, g1, speed, wp, phase, rest_left = plan
     waypoint_radius, goal_radius, on_plan_tol = behaviour
@@ -142,7 +143,7 @@ def _crowd_env(b, m_humans, plan, behaviour, orca_state, scratch, set_ids, obst,
         plan_rest[b, m] = qr
         pref[b, m, 0] = (qx - pos[b, m, 0]) / dt
         pref[b, m, 1] = (qy - pos[b, m, 1]) / dt
-    orca_humans(b, m_humans, orca_state, new_vel, feasible, robot, set_ids, obst, params)
+    orca_humans(b, m_humans, orca_state, new_vel, feasible, robot, set_ids, obst, params, with_grid, with_robot)
     for m in range(m_humans):
         if not active[b, m]:
             continue
@@ -175,18 +176,17 @@ def _crowd_env(b, m_humans, plan, behaviour, orca_state, scratch, set_ids, obst,
             phase[b, m] = p + 1
 
 
-def _make_step(parallel):
+@functools.cache
+def _make_step(parallel, with_grid, with_robot):
+    """The crowd step kernel; its flags are compile-time constants (each kernel compiled on first use)."""
     loop = nb.prange if parallel else range
 
     def crowd_step(m_humans, plan, behaviour, orca_state, scratch, set_ids, obst, params, robot):
         for b in loop(orca_state[0].shape[0]):
-            _crowd_env(b, m_humans, plan, behaviour, orca_state, scratch, set_ids, obst, params, robot)
+            _crowd_env(b, m_humans, plan, behaviour, orca_state, scratch, set_ids, obst, params, robot,
+                       with_grid, with_robot)
 
     return nb.njit(cache=True, parallel=parallel)(crowd_step)
-
-
-_crowd_step_serial = _make_step(False)
-_crowd_step_parallel = _make_step(True)
 
 
 @nb.njit(cache=True)
@@ -433,7 +433,7 @@ class Crowd:
             self._robot_prev[:] = rp
             self._robot_prev_valid[:] = True
         self._active[:, m] = use_robot
-        kernel = _crowd_step_parallel if self.cfg.parallel else _crowd_step_serial
+        kernel = _make_step(bool(self.cfg.parallel), uses_grid(self.cfg.orca, m + 1), bool(use_robot))
         plan = (self.path, self.path_len, self.goal1_index, self.speeds, self.waypoint, self.phase, self.rest_left)
         behaviour = (float(self.cfg.waypoint_radius), float(self.cfg.goal_radius), _ON_PLAN_TOL)
         orca_state = (self._pos, self._vel, self._pref, self._radius, self._max_speed, self._active)

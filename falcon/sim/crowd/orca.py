@@ -20,6 +20,7 @@ per-batch obstacle sets (:class:`~falcon.sim.crowd.obstacles.ObstaclePack`).
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -62,15 +63,18 @@ class OrcaParams:
 
 
 @nb.njit(cache=True, inline="always")
-def _orca_env(b, pos, vel, pref, radius, max_speed, active, set_ids, obst, params, out, feasible, robot, robot_share):
+def _orca_env(b, pos, vel, pref, radius, max_speed, active, set_ids, obst, params, out, feasible, robot, robot_share,
+              with_grid):
     """New velocities of every agent of batch element ``b`` (written to ``out[b]``).
 
     ``obst`` is :func:`pack_args`, ``params`` :func:`params_args`.
     ``feasible[b, i]`` is set False where the 2D program failed and the 3D
     fallback chose the least-bad velocity (ORCA's guarantee does not hold there).
     Agent ``robot`` (-1: none) is avoided with the share ``robot_share`` (see :func:`agent_lines`).
+    ``with_grid`` (:func:`uses_grid`) is a compile-time constant of each kernel: the scan's kernels
+    carry no grid code (a run-time switch slowed the 6-human crowd step by ~12 %, measured on this machine).
     """
-    neighbor_dist, max_neighbors, th, tho, dt, grid_min = params
+    neighbor_dist, max_neighbors, th, tho, dt = params
     max_verts = obst[-1]
     n_agents = pos.shape[1]
     cap = max_verts + n_agents + 1
@@ -79,7 +83,7 @@ def _orca_env(b, pos, vel, pref, radius, max_speed, active, set_ids, obst, param
     cand_d = np.empty(max_verts + 1)
     cand_e = np.empty(max_verts + 1, np.int64)
     stack = np.empty(2 * max_verts + 2, np.int64)
-    use_grid = max_neighbors > 0 and n_agents >= grid_min
+    use_grid = with_grid and max_neighbors > 0
     nb_d, nb_j = neighbor_scratch(n_agents, use_grid)
     on_grid = use_grid and build_grid(b, pos, active, n_agents, neighbor_dist, nb_d, nb_j)
     set_id = set_ids[b]
@@ -101,18 +105,16 @@ def _orca_env(b, pos, vel, pref, radius, max_speed, active, set_ids, obst, param
         out[b, i, 1] = ry
 
 
-def _make_batch(parallel):
+@functools.cache
+def _make_batch(parallel, with_grid):
     loop = nb.prange if parallel else range
 
     def orca_batch(pos, vel, pref, radius, max_speed, active, set_ids, obst, params, out, feasible):
         for b in loop(pos.shape[0]):
-            _orca_env(b, pos, vel, pref, radius, max_speed, active, set_ids, obst, params, out, feasible, -1, 0.5)
+            _orca_env(b, pos, vel, pref, radius, max_speed, active, set_ids, obst, params, out, feasible, -1, 0.5,
+                      with_grid)
 
     return nb.njit(cache=True, parallel=parallel)(orca_batch)
-
-
-_orca_batch_serial = _make_batch(False)
-_orca_batch_parallel = _make_batch(True)
 
 
 def pack_args(pack: ObstaclePack) -> tuple:
@@ -122,19 +124,22 @@ def pack_args(pack: ObstaclePack) -> tuple:
 
 
 def params_args(params: OrcaParams, dt: float | None = None) -> tuple:
-    """``(neighbor_dist, max_neighbors, time_horizon, time_horizon_obst, dt, grid_min_agents)`` for the kernels.
-
-    The neighbour search is an integer (the agent slots from which the grid is
-    used), so every ``neighbor_search`` runs the same compiled, cached kernel.
-    """
+    """``(neighbor_dist, max_neighbors, time_horizon, time_horizon_obst, dt)`` as the kernels take them."""
     return (float(params.neighbor_dist), int(params.max_neighbors), float(params.time_horizon),
-            float(params.time_horizon_obst), float(params.time_step if dt is None else dt),
-            int(grid_min_agents(params.neighbor_search)))
+            float(params.time_horizon_obst), float(params.time_step if dt is None else dt))
 
 
-def orca_batch_kernel(parallel: bool = False):
-    """The compiled batch kernel (for callers that keep their own arrays, e.g. the crowd)."""
-    return _orca_batch_parallel if parallel else _orca_batch_serial
+def uses_grid(params: OrcaParams, n_agents: int) -> bool:
+    """Whether batch elements of ``n_agents`` slots find neighbours on the grid (else by the scan)."""
+    return params.max_neighbors > 0 and n_agents >= grid_min_agents(params.neighbor_search)
+
+
+def orca_batch_kernel(parallel: bool = False, with_grid: bool = False):
+    """The compiled batch kernel (for callers that keep their own arrays); ``with_grid`` from :func:`uses_grid`.
+
+    Each (parallel, with_grid) pair is its own kernel, compiled (or loaded from numba's cache) on first use.
+    """
+    return _make_batch(bool(parallel), bool(with_grid))
 
 
 def orca_step(
@@ -197,7 +202,7 @@ def orca_step(
     pack, set_ids = _resolve_obstacles(obstacles, obstacle_index, lead, g)
     out = np.empty((g, n, 2))
     feasible = np.empty((g, n), bool)
-    kernel = orca_batch_kernel(parallel)
+    kernel = orca_batch_kernel(parallel, uses_grid(params, n))
     kernel(np.ascontiguousarray(pos.reshape(g, n, 2)), vel_, pref_, radius_, speed_, active_, set_ids,
            pack_args(pack), params_args(params), out, feasible)
     if return_feasible:

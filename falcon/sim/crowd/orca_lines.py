@@ -332,8 +332,9 @@ def agent_lines(b, i, pos, vel, radius, active, n_agents, neighbor_dist, max_nei
             dy = -uwx
             ux = (cr * inv_dt - wl) * uwx
             uy = (cr * inv_dt - wl) * uwy
-        lines[n, 0] = vel[b, i, 0] + (robot_share if j == robot else 0.5) * ux
-        lines[n, 1] = vel[b, i, 1] + (robot_share if j == robot else 0.5) * uy
+        share = robot_share if robot >= 0 and j == robot else 0.5  # robot: a constant -1 in the blind kernels
+        lines[n, 0] = vel[b, i, 0] + share * ux
+        lines[n, 1] = vel[b, i, 1] + share * uy
         lines[n, 2] = dx
         lines[n, 3] = dy
         n += 1

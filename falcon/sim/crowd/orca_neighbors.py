@@ -22,12 +22,12 @@ same agents in the same order; the distances are the same expression of the
 same numbers, hence the same bits (tests/test_orca_neighbors.py checks both
 against a sort, and the velocities bitwise).
 
-Which search runs: ``OrcaParams.neighbor_search`` ("auto", "grid", "scan"),
-passed to the kernels by :func:`grid_min_agents` as one integer (batch elements
-with at least that many agent slots use the grid), so every choice runs the one
-compiled, cached kernel. "auto" takes the grid from :data:`AUTO_GRID_MIN_AGENTS`
-slots: the crossover row of BENCHMARKS.md, "ORCA neighbour search: grid against
-scan" (whose open-area rows give the speed-up).
+Which search runs: ``OrcaParams.neighbor_search`` ("auto", "grid", "scan"):
+batch elements of at least :func:`grid_min_agents` agent slots use the grid
+(:func:`falcon.sim.crowd.orca.uses_grid`), chosen per kernel at compile time, so
+the scan's kernels carry no grid code. "auto" takes the grid from
+:data:`AUTO_GRID_MIN_AGENTS` slots: the crossover row of BENCHMARKS.md, "ORCA
+neighbour search: grid against scan" (whose open-area rows give the speed-up).
 """
 
 from __future__ import annotations
@@ -39,7 +39,7 @@ import numpy as np
 
 NEIGHBOR_SEARCHES = ("auto", "grid", "scan")
 #: Agent slots from which "auto" takes the grid (BENCHMARKS.md, "ORCA neighbour search", the crossover rows).
-AUTO_GRID_MIN_AGENTS = 64
+AUTO_GRID_MIN_AGENTS = 128
 _NEVER = np.iinfo(np.int64).max  # grid_min_agents of "scan": no batch element has that many slots
 # Cells are this much wider than neighbor_dist, so rounding in a coordinate's cell can never
 # put two agents within range (by the computed distance) two cells apart.

@@ -14,8 +14,12 @@ from falcon.sim.crowd.orca import _orca_env
 
 
 @nb.njit(cache=True, inline="always")
-def orca_humans(b, m_humans, orca_state, new_vel, feasible, robot, set_ids, obst, params):
+def orca_humans(b, m_humans, orca_state, new_vel, feasible, robot, set_ids, obst, params, with_grid, with_robot):
     """ORCA of sub-environment ``b``; distracted humans solve it without the robot (slot ``m_humans``).
+
+    ``with_grid`` and ``with_robot`` are compile-time constants of the calling kernel: without the
+    robot this is one plain ORCA call (counting the robot's watchers cost the 6-human crowd step
+    ~10 %, measured on this machine).
 
     ``robot`` = (distracted, share, seen_vel, seen_feasible): the humans who see the
     robot are solved first and kept in ``seen_*`` while the rest are solved again
@@ -23,10 +27,10 @@ def orca_humans(b, m_humans, orca_state, new_vel, feasible, robot, set_ids, obst
     """
     pos, vel, pref, radius, max_speed, active = orca_state
     distracted, share, seen_vel, seen_feasible = robot
-    slot = m_humans
+    slot = m_humans if with_robot else -1
     seers = 0
     ignorers = 0
-    if active[b, slot]:
+    if with_robot and active[b, slot]:
         for m in range(m_humans):
             if active[b, m]:
                 if distracted[b, m]:
@@ -42,7 +46,8 @@ def orca_humans(b, m_humans, orca_state, new_vel, feasible, robot, set_ids, obst
                 seen_feasible[b, m] = feasible[b, m]
         if ignorers > 0 and k == passes - 1:
             active[b, slot] = False
-        _orca_env(b, pos, vel, pref, radius, max_speed, active, set_ids, obst, params, new_vel, feasible, slot, share)
+        _orca_env(b, pos, vel, pref, radius, max_speed, active, set_ids, obst, params, new_vel, feasible, slot, share,
+                  with_grid)
     if ignorers == 0:
         return
     active[b, slot] = True
