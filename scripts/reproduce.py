@@ -6,7 +6,8 @@
 
 1. ``baselines``: A*, ORCA and the shipped start (what every row fine-tunes) scored once on every episode of
    social-proc-home/test and social-proc-hall/test (seed 0, the crowds every learned run meets) into
-   ``results/baselines/<astar|orca|start>/<dataset>_<split>/``; a folder already there is kept.
+   ``results/baselines/<folder>/<dataset>_<split>/`` (folders: :data:`BASELINES`, which also scores A* and
+   ORCA among humans who see the robot); a folder already there is kept.
 2. ``sweep``: ``falcon-train -m repro=table2`` (conf/repro/table2.yaml: every row x 3 training seeds, two
    runs side by side; a finished run is skipped, an interrupted one resumes).
 3. ``report``: ``falcon-report repro results --write RESULTS.md``.
@@ -24,19 +25,27 @@ from falcon.cli.train_export import eval_folder_name, gzip_episodes
 from falcon.runfiles import SUMMARY_FILE
 
 TEST_SETS = ("social-proc-home/test", "social-proc-hall/test")
-BASELINES = {"astar": "astar", "orca": "orca", "start": "pretrained:tiny-64"}  # folder -> falcon-eval policy=
+# folder -> falcon-eval arguments: the oracles and the start as the paper runs them (humans blind to the robot),
+# and the oracles again with humans who see the robot and yield to it ([humans], env.humans_see_robot=orca).
+BASELINES = {
+    "astar": ["policy=astar"],
+    "orca": ["policy=orca"],
+    "start": ["policy=pretrained:tiny-64"],
+    "astar_humans_see_robot": ["policy=astar", "env.humans_see_robot=orca"],
+    "orca_humans_see_robot": ["policy=orca", "env.humans_see_robot=orca"],
+}
 
 
 
 def baselines(results: Path) -> None:
-    for folder, policy in BASELINES.items():
+    for folder, args in BASELINES.items():
         for entry in TEST_SETS:
             dataset, _, split = entry.rpartition("/")
             out = results / "baselines" / folder / eval_folder_name(entry)
             if (out / SUMMARY_FILE).is_file():
-                print(f"{policy} on {entry}: already in {out}")
+                print(f"{' '.join(args)} on {entry}: already in {out}")
                 continue
-            argv = [f"policy={policy}", f"dataset={dataset}", f"split={split}", "seed=0", f"out={out}"]
+            argv = [*args, f"dataset={dataset}", f"split={split}", "seed=0", f"out={out}"]
             run(parse_overrides(argv), argv)
             gzip_episodes(out)
 

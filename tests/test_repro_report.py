@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from falcon.cli.report import main
-from falcon.reporting.repro import BEGIN, END, cell, load_results, render
+from falcon.reporting.repro import BEGIN, END, cell, load_results, render, seeing_table
 
 N = 40  # episodes per test set
 
@@ -105,3 +105,31 @@ def test_table_ii_without_finished_runs_lists_no_method(tmp_path):
     block = render(load_results(root))
     table2 = block.split("#### Table II, social-proc-home/test")[1].split("####")[0].strip().splitlines()
     assert len(table2) == 2  # the header only: A* is Table I's, not a Table II row
+
+
+def _oracle(folder, h_coll, ids=None):
+    folder.mkdir(parents=True)
+    ids = range(len(h_coll)) if ids is None else ids
+    recs = [{"episode_index": i, "success": 1.0 - c, "spl": 0.5, "stl": 0.5, "psc": 0.9, "h_coll": float(c)}
+            for i, c in zip(ids, h_coll)]
+    (folder / "episodes.jsonl.gz").write_bytes(gzip.compress("".join(json.dumps(r) + "\n" for r in recs).encode()))
+    (folder / "summary.json").write_text(json.dumps({"meta": {"actions": "oracle"}, "metrics": {}}))
+
+
+def test_humans_who_see_the_robot_are_compared_with_blind_ones_on_the_same_episodes(tmp_path):
+    root = tmp_path / "results"
+    dataset = "social-proc-home_test"
+    _oracle(root / "baselines" / "astar" / dataset, np.arange(N) % 2 == 0)  # 50 % collide
+    _oracle(root / "baselines" / "astar_humans_see_robot" / dataset, np.arange(N) % 4 == 0)  # 25 %, a subset
+    rows = load_results(root)
+    text = seeing_table(rows, dataset)
+    blind, seeing, diff = [line for line in text.splitlines() if line.startswith("| A* |")]
+    assert "blind" in blind and "| 50.0 [" in blind and "see the robot" in seeing and "| 25.0 [" in seeing
+    h_coll = diff.split("|")[-3].strip()  # the paired difference's H-Coll cell (before the empty episodes cell)
+    assert h_coll.startswith("-25.0 [") and float(h_coll.split("[")[1].split(",")[1].rstrip("]")) < 0
+    assert "Humans who see the robot" in render(rows)
+    assert seeing_table(rows, "social-proc-hall_test") == ""  # nothing scored there
+    _oracle(root / "baselines" / "orca" / dataset, np.zeros(N))
+    _oracle(root / "baselines" / "orca_humans_see_robot" / dataset, np.zeros(N), ids=range(1, N + 1))
+    with pytest.raises(Exception, match="different episodes"):
+        seeing_table(load_results(root), dataset)

@@ -39,8 +39,11 @@ BOOTSTRAP_DRAWS = 2000
 DATASETS = ("social-proc-home_test", "social-proc-hall_test")
 START = "PointNav start (tiny-64, not fine-tuned)"
 TABLE_I = ("A*", "ORCA", START, "ablation_proximity", "ablation_pointnav", "ablation_falcon")
-BASELINE_LABELS = {"astar": "A*", "orca": "ORCA", "start": START}  # results/baselines/<folder>: scored once, seed 0
-ORACLES = ("A*", "ORCA")
+SEEING = ", humans see the robot"  # scripts/reproduce.py's oracles again under env.humans_see_robot=orca
+# results/baselines/<folder>: scored once, seed 0
+BASELINE_LABELS = {"astar": "A*", "orca": "ORCA", "start": START,
+                   "astar_humans_see_robot": "A*" + SEEING, "orca_humans_see_robot": "ORCA" + SEEING}
+ORACLES = ("A*", "ORCA", "A*" + SEEING, "ORCA" + SEEING)
 TERMS = ("pointnav", "collision", "proximity", "trajectory")  # the SPEC §4 reward terms, episode sums
 
 
@@ -174,6 +177,49 @@ def scp_terms(rows: dict[str, Row], dataset: str, keys=("A*", START, "ablation_f
     return "\n".join(lines)
 
 
+def paired_difference(after: Row, before: Row, dataset: str, metric: str,
+                      rng: np.random.Generator) -> tuple[float, float, float] | None:
+    """``after - before`` of ``metric`` on the same episodes (one seed each): mean and 95 % paired bootstrap interval."""
+    a, b = _matrix(after, dataset, metric), _matrix(before, dataset, metric)
+    if a is None or b is None or a.shape != b.shape or a.shape[0] != 1:
+        return None
+    ids_a = [r["episode_index"] for r in after.seeds[min(after.seeds)][dataset]]
+    ids_b = [r["episode_index"] for r in before.seeds[min(before.seeds)][dataset]]
+    if ids_a != ids_b:
+        raise FalconInputError(f"{after.label!r} and {before.label!r} played different episodes of {dataset}",
+                               path=dataset)
+    diff = (a - b)[0]
+    draws = rng.integers(0, len(diff), size=(BOOTSTRAP_DRAWS, len(diff)))
+    lo, hi = np.percentile(diff[draws].mean(axis=1), [2.5, 97.5])
+    return float(diff.mean()), float(lo), float(hi)
+
+
+def seeing_table(rows: dict[str, Row], dataset: str) -> str:
+    """A* and ORCA among blind humans against the same episodes with humans who see the robot."""
+    lines = ["| Method | humans | " + " | ".join(label for _, label in TABLE_COLUMNS) + " | episodes |",
+             "|---|---|" + "---|" * (len(TABLE_COLUMNS) + 1)]
+    for oracle in ("A*", "ORCA"):
+        blind, seeing = rows.get(oracle), rows.get(oracle + SEEING)
+        if blind is None or seeing is None:
+            continue
+        for row, humans in ((blind, "blind to the robot"), (seeing, "see the robot")):
+            cells, n_eps = [], 0
+            for metric, _ in TABLE_COLUMNS:
+                values = _matrix(row, dataset, metric)
+                if values is None:
+                    break
+                mean, _, lo, hi = cell(100 * values, np.random.default_rng(0))
+                cells.append(f"{mean:.1f} [{lo:.1f}, {hi:.1f}]")
+                n_eps = values.shape[1]
+            if len(cells) == len(TABLE_COLUMNS):
+                lines.append(f"| {oracle} | {humans} | " + " | ".join(cells) + f" | {n_eps} |")
+        diffs = [paired_difference(seeing, blind, dataset, metric, np.random.default_rng(0)) for metric, _ in TABLE_COLUMNS]
+        if all(d is not None for d in diffs):
+            lines.append(f"| {oracle} | seeing − blind (paired) | " + " | ".join(
+                f"{100 * m:+.1f} [{100 * lo:+.1f}, {100 * hi:+.1f}]" for m, lo, hi in diffs) + " | |")
+    return "\n".join(lines) if len(lines) > 2 else ""
+
+
 def plot_curves(rows: dict[str, Row], path: str | Path) -> Path:
     """PNG: val success and H-Coll (%) against frames, mean over seeds and the band of their min-max, per row."""
     import matplotlib
@@ -224,6 +270,11 @@ def render(rows: dict[str, Row]) -> str:
                   f"#### Table II, {title}", table(rows, dataset, [START] + [r.key for r in _ordered(rows) if r.key not in BASELINE_LABELS.values()])]
     parts += ["#### The SCP terms against R_pointnav (social-proc-home/test, mean episode sums)",
               scp_terms(rows, "social-proc-home_test")]
+    for dataset in DATASETS:
+        seeing = seeing_table(rows, dataset)
+        if seeing:
+            parts += [f"#### Humans who see the robot (`env.humans_see_robot=orca`, default responsibility, no one distracted), "
+                      f"{dataset.replace('_', '/')}", seeing]
     return "\n\n".join(parts)
 
 
