@@ -7,7 +7,8 @@ weights_only=True)``:
   network only (trunk, actor head, critic head), its variant, the sensors it
   reads (``env.sensors``; a file without them is a depth policy, as every one
   before the lidar was) and a ``meta`` dict, enough to rebuild the policy for
-  evaluation without any auxiliary head;
+  evaluation without any auxiliary head; and the action type it outputs
+  (``env.action``: ``discrete`` for a file without one);
 - ``falcon-full/1`` (``full_UUUUUU.pt``, written by :mod:`falcon.trainer.checkpoint`):
   everything a training run needs to continue; its ``policy`` entry is a
   policy checkpoint, so evaluation reads either kind.
@@ -95,6 +96,7 @@ def policy_payload(net, meta: dict | None = None) -> dict:
         "format": POLICY_FORMAT,
         "variant": dataclasses.asdict(net.variant),
         "sensors": list(net.sensors),
+        "action": net.action,
         "network": {k: v.detach().cpu() for k, v in net.state_dict().items()},
         "meta": dict(meta or {}),
     }
@@ -133,19 +135,34 @@ def check_sensors(payload: dict, sensors, *, path: str | os.PathLike | None, fie
                                f"env.sensors=[{', '.join(stored)}]", path=path, field=field)
 
 
+def checkpoint_action(payload: dict) -> str:
+    """The action type a policy checkpoint outputs (``discrete`` for files from before velocity control)."""
+    return str(payload.get("action", "discrete"))
+
+
+def check_action(payload: dict, action: str, *, path: str | os.PathLike | None, field: str = "action") -> None:
+    """One :class:`FalconInputError` line when the checkpoint's action type is not ``action`` (the env's or network's)."""
+    stored = checkpoint_action(payload)
+    if stored != action:
+        raise FalconInputError(f"the policy outputs {stored} actions but this env takes {action} ones; run it with "
+                               f"env.action={stored}", path=path, field=field)
+
+
 def build_policy_from_checkpoint(path: str | os.PathLike, observation_spec, action_spec):
     """A :class:`~falcon.modules.actor_critic.PolicyModules` sized by the env's specs, weights from ``path``.
 
     The variant stored in the checkpoint is used, so evaluation needs only the
     file and the env. Raises :class:`FalconInputError` naming the sensors when
-    the env's are not the policy's (``env.sensors``), else the first tensor
+    the env's are not the policy's (``env.sensors``) or its action type not the
+    env's (``env.action``), else the first tensor
     that does not fit (another model, or another ``env.resolution``).
     """
-    from falcon.modules.actor_critic import build_policy, spec_sensors
+    from falcon.modules.actor_critic import build_policy, spec_action, spec_sensors
     from falcon.modules.variants import PolicyVariant
 
     payload = load_policy_checkpoint(path)
     check_sensors(payload, spec_sensors(observation_spec), path=path)
+    check_action(payload, spec_action(action_spec), path=path)
     net = build_policy(observation_spec, action_spec, PolicyVariant(**payload["variant"]))
     problem = first_mismatch(net.state_dict(), payload["network"])
     if problem is not None:

@@ -10,7 +10,8 @@ DEPTH and LIDAR exist, OBSERVATION_KEYS being the default ``[depth]`` env's)
     LIDAR        (B, 1, N) float32 in [0, 1]; planar scan range / env.lidar_range, misses read 1.0
                  (beam k at 2πk/N rad counter-clockwise from the robot's heading)
     POINTGOAL    (B, 3) float32 [d, cos θ, sin θ] of the goal in the robot frame
-    PREV_ACTION  (B,) int64 in [0, 4]: 0 at an episode start, else previous action + 1
+    PREV_ACTION  env.action=discrete: (B,) int64 in [0, 4]: 0 at an episode start, else previous action + 1;
+                 env.action=velocity: (B, 2) float32 [v m/s, ω rad/s], the previous clipped command, 0 at a start
 
 Privileged state (reward transforms, aux targets, oracle baselines; never the policy)
     everything under PRIVILEGED, see the names below.
@@ -30,7 +31,7 @@ LIDAR = "lidar"
 SENSOR_KEYS = (DEPTH, LIDAR)  # the sensors env.sensors chooses from, each its own observation key
 POLICY_INPUT_KEYS = SENSOR_KEYS + (POINTGOAL, PREV_ACTION)  # every key a policy may read, whatever the sensors
 
-ACTION = "action"
+ACTION = "action"  # env.action=discrete: (B,) int64 in 0..3; velocity: (B, 2) float32 [v, ω] (SimConfig.velocity_bounds)
 IS_INIT = "is_init"
 
 # --- privileged state --------------------------------------------------------------
@@ -71,7 +72,9 @@ EPISODE_REWARD_TERMS = "episode_reward_terms"  # same leaf names as REWARD_TERMS
 
 # --- policy outputs ------------------------------------------------------------------
 LATENT = "latent"  # (B, hidden) δ_R, the recurrent core's output shared with aux heads
-LOGITS = "logits"
+LOGITS = "logits"  # (B, A) discrete actions
+LOC = "loc"  # (B, 2) velocity actions: the TanhNormal's pre-tanh mean
+SCALE = "scale"  # (B, 2) velocity actions: its pre-tanh std
 ACTION_LOG_PROB = "action_log_prob"
 STATE_VALUE = "state_value"
 

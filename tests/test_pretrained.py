@@ -118,7 +118,9 @@ def test_auto_loads_the_matching_start_and_a_socialnav_run_from_scratch_warns(sh
 
 def test_falcon_eval_reads_a_start_by_name(shelf):
     check_policy_spec("pretrained:tiny-16")
-    assert checkpoint_env_hints("pretrained:tiny-16") == {"resolution": 16}
+    hints = checkpoint_env_hints("pretrained:tiny-16")
+    assert hints["resolution"] == 16 and set(hints) <= {"resolution", "sensors", "action"}
+    assert hints.get("sensors", ["depth"]) == ["depth"] and hints.get("action", "discrete") == "discrete"
     env = room_factory(room_config(num_envs=1), None, 0)
     loaded = load_policy("pretrained:tiny-16", env)
     assert loaded.method == "PointNav start" and loaded.meta["start"] == "pretrained:tiny-16"

@@ -126,7 +126,16 @@ class OraclePolicy(TensorDictModuleBase):
 
     @classmethod
     def from_env(cls, env, **config):
-        """Build for ``env`` (a SocialNavEnv, transformed or not); ``config`` goes to the subclass."""
+        """Build for ``env`` (a SocialNavEnv, transformed or not); ``config`` goes to the subclass.
+
+        The oracles act with the paper's discrete actions: an ``env.action=velocity`` env is refused in one line.
+        """
+        from falcon.modules.actor_critic import spec_action
+
+        action = spec_action(env.action_spec)
+        if action != "discrete":
+            raise FalconInputError(f"the {cls.__name__} oracle acts with the discrete actions but this env takes "
+                                   f"{action} commands; run it with env.action=discrete", field="env.action")
         return cls(world_of(env), **config)
 
     # --- per-row state ---------------------------------------------------------------

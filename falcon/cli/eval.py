@@ -123,11 +123,12 @@ def run(cfg: EvalCliConfig, argv: list[str] | None = None) -> dict:
     if is_baseline(cfg.policy) and "resolution" not in cfg.env:
         # The oracle baselines never read the depth image: render the smallest one (metrics do not depend on it).
         cfg.env = {**cfg.env, "resolution": BASELINE_RESOLUTION}
-    if not is_baseline(cfg.policy) and "resolution" not in cfg.env:
-        hints = checkpoint_env_hints(cfg.policy)
-        if "resolution" in hints:
-            log.info("using the checkpoint's training resolution %s (override with env.resolution=...)", hints["resolution"])
-            cfg.env = {**cfg.env, **hints}
+    if not is_baseline(cfg.policy):
+        # the env the policy was trained in: its resolution, sensors and action type, unless given
+        hints = {k: v for k, v in checkpoint_env_hints(cfg.policy).items() if k not in cfg.env}
+        for key, value in hints.items():
+            log.info("using the checkpoint's env.%s=%s (override with env.%s=...)", key, value, key)
+        cfg.env = {**cfg.env, **hints}
     env_cfg = env_config(cfg)
     out = Path(cfg.out) if cfg.out else default_out(cfg)
     with writable_folder(out, field="out"):  # before the work: an unwritable out= fails now, in one line

@@ -7,7 +7,11 @@ sensors ``sensors=`` names (``["depth"]`` by default, ``["lidar"]`` or
 ``["depth", "lidar"]``) with ``pointgoal`` and ``prev_action``; privileged
 state (humans, futures, collisions, geodesic distance) is in
 ``info["privileged"]`` and the SPEC §8
-metrics in ``info["episode_metrics"]`` when an episode ends. The reward is the
+metrics in ``info["episode_metrics"]`` when an episode ends. ``action=`` sets
+the action space: ``"discrete"`` (default) ``Discrete(4)``, ``prev_action``
+``Discrete(5)``; ``"velocity"`` a ``Box(low, high, (2,), float32)`` of ``[v, ω]``
+(:meth:`~falcon.sim.config.SimConfig.velocity_bounds`), ``prev_action`` the same
+Box (the previous command). ``step()`` refuses an action outside the space. The reward is the
 SPEC §4 PointNav reward (``env.pointnav_*`` weights); the social terms are
 TorchRL transforms (:mod:`falcon.envs.transforms`).
 """
@@ -60,9 +64,16 @@ class SocialNavGymEnv(gym.Env):
         self.observation_space = spaces.Dict({
             **sensors,
             "pointgoal": spaces.Box(np.array([0.0, -1.0, -1.0], np.float32), np.array([far, 1.0, 1.0], np.float32)),
-            "prev_action": spaces.Discrete(NUM_ACTIONS + 1),
+            "prev_action": self._action_space(prev=True),
         })
-        self.action_space = spaces.Discrete(NUM_ACTIONS)
+        self.action_space = self._action_space(prev=False)
+
+    def _action_space(self, prev: bool) -> spaces.Space:
+        """``Discrete`` (``prev``: with 0 for an episode start) or the velocity ``Box`` of ``[v, ω]``."""
+        if self.sim.velocity_control:
+            low, high = (x.astype(np.float32) for x in (self.sim.velocity_low, self.sim.velocity_high))
+            return spaces.Box(low, high, (2,), np.float32)
+        return spaces.Discrete(NUM_ACTIONS + 1 if prev else NUM_ACTIONS)
 
     def _obs(self) -> dict:
         sensors = {}
@@ -73,7 +84,8 @@ class SocialNavGymEnv(gym.Env):
         return {
             **sensors,
             "pointgoal": self.sim.pointgoal()[0].astype(np.float32),
-            "prev_action": int(self.sim.prev_action[0]),
+            "prev_action": (self.sim.prev_action[0].astype(np.float32) if self.sim.velocity_control
+                            else int(self.sim.prev_action[0])),
         }
 
     def _info(self) -> dict:
@@ -111,12 +123,28 @@ class SocialNavGymEnv(gym.Env):
 
     def step(self, action):
         self._check_open("step")
-        if not self.action_space.contains(int(action)):
-            raise FalconInputError(f"action {action!r} outside 0..{NUM_ACTIONS - 1}", path=ENV_ID, field="action")
         sim = self.sim
-        sim.step(np.array([int(action)]))
+        sim.step(self._checked_action(action))
         reward = float(env_pointnav_reward(sim)[0])
         return self._obs(), reward, bool(sim.terminated[0]), bool(sim.truncated[0]), self._info()
+
+    def _checked_action(self, action) -> np.ndarray:
+        """The simulator's (1,) or (1, 2) action; FalconInputError (field ``action``) for one outside the space."""
+        if not self.sim.velocity_control:
+            if not self.action_space.contains(int(action)):
+                raise FalconInputError(f"action {action!r} outside 0..{NUM_ACTIONS - 1}", path=ENV_ID, field="action")
+            return np.array([int(action)])
+        box = self.action_space
+        try:
+            value = np.asarray(action, dtype=np.float64)
+        except (TypeError, ValueError):
+            value = np.full(0, np.nan)
+        # Not Box.contains: it refuses a float64 array even inside the bounds.
+        if value.shape != (2,) or not np.isfinite(value).all() or np.any(value < box.low) or np.any(value > box.high):
+            raise FalconInputError(f"action {np.asarray(action).tolist()!r} outside the velocity Box: [v, ω] shaped (2,), "
+                                   f"finite, within low {box.low.tolist()} and high {box.high.tolist()}",
+                                   path=ENV_ID, field="action")
+        return value[None]
 
     def close(self) -> None:
         """Stop the sensors' worker threads (and free a GL context); the env cannot step after this."""

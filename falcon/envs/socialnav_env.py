@@ -3,7 +3,10 @@
 One ``EnvBase`` with ``batch_size=(B,)`` holds B sub-environments, stepped with
 arrays; partial resets follow the ``"_reset"`` mask. Observations are the policy
 inputs: the sensors ``env.sensors`` names (``depth`` by default, ``lidar``, or
-both) with ``pointgoal`` and ``prev_action``; everything else the reward
+both) with ``pointgoal`` and ``prev_action``. ``env.action`` sets the action:
+``discrete`` a ``Categorical(4)`` (B,) int64, ``velocity`` a ``Bounded`` (B, 2)
+float32 ``[v, ω]`` within :meth:`~falcon.sim.config.SimConfig.velocity_bounds`
+(``prev_action`` the same spec, the previous clipped command). Everything else the reward
 terms, auxiliary targets and oracle baselines need sits under ``"privileged"``,
 and SPEC §8 metrics under ``"episode_metrics"`` (final where ``done``).
 
@@ -34,7 +37,7 @@ def _f32(a: np.ndarray) -> torch.Tensor:
 
 
 class SocialNavEnv(EnvBase):
-    """Batched SocialNav (SPEC §1): depth + point goal in, discrete actions out."""
+    """Batched SocialNav (SPEC §1): sensors + point goal in, discrete actions or velocity commands out."""
 
     def __init__(self, simulator: SocialNavSimulator, device: str | torch.device = "cpu"):
         super().__init__(device=device, batch_size=torch.Size([simulator.num_envs]))
@@ -85,15 +88,24 @@ class SocialNavEnv(EnvBase):
             {
                 **sensors,
                 keys.POINTGOAL: Unbounded(B + (3,), dtype=f32),
-                keys.PREV_ACTION: Categorical(NUM_ACTIONS + 1, shape=B, dtype=i64),
+                keys.PREV_ACTION: self._action_spec(prev=True),
                 keys.PRIVILEGED: privileged,
                 keys.EPISODE_METRICS: metrics,
             },
             shape=B,
         )
-        self.action_spec = Categorical(NUM_ACTIONS, shape=B, dtype=i64)
+        self.action_spec = self._action_spec(prev=False)
         self.reward_spec = Unbounded(B + (1,), dtype=f32)
         self.done_spec = Composite(done=flag(1), terminated=flag(1), truncated=flag(1), shape=B)
+
+    def _action_spec(self, prev: bool):
+        """The action spec (``prev``: the ``prev_action`` observation's): Categorical (B,) or Bounded (B, 2) [v, ω]."""
+        b = self.sim.num_envs
+        if self.sim.velocity_control:
+            low, high = (torch.as_tensor(x, dtype=torch.float32).expand(b, 2).clone()
+                         for x in (self.sim.velocity_low, self.sim.velocity_high))
+            return Bounded(low, high, shape=(b, 2), dtype=torch.float32)
+        return Categorical(NUM_ACTIONS + 1 if prev else NUM_ACTIONS, shape=(b,), dtype=torch.int64)
 
     # --- TorchRL hooks ---------------------------------------------------------------
     def _set_seed(self, seed: int | None) -> None:
@@ -109,7 +121,9 @@ class SocialNavEnv(EnvBase):
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         self._check_open("step")
-        action = tensordict.get(keys.ACTION).reshape(self.sim.num_envs).cpu().numpy()
+        action = tensordict.get(keys.ACTION).cpu().numpy()
+        if not self.sim.velocity_control:
+            action = action.reshape(self.sim.num_envs)
         self.sim.step(action)
         out = self._observation()
         sim = self.sim
@@ -162,7 +176,7 @@ class SocialNavEnv(EnvBase):
             {
                 **sensors,
                 keys.POINTGOAL: _f32(sim.pointgoal()),
-                keys.PREV_ACTION: torch.from_numpy(sim.prev_action.copy()),
+                keys.PREV_ACTION: _f32(sim.prev_action) if sim.velocity_control else torch.from_numpy(sim.prev_action.copy()),
                 keys.PRIVILEGED: privileged,
                 keys.EPISODE_METRICS: metrics,
             },

@@ -63,32 +63,36 @@ def check_policy_spec(spec: str) -> None:
 
 
 def checkpoint_env_hints(path: str | Path) -> dict:
-    """Env settings a checkpoint was trained with, where they can be found (``resolution``).
+    """Env settings a checkpoint was trained with, where they can be found.
 
-    Looked up in a shipped start's card, in the training config stored in a
-    full checkpoint, else in the Hydra config of the run folder
-    (``RUN/.hydra/config.yaml`` beside ``RUN/checkpoints/``).
+    ``resolution``: a shipped start's card, the training config stored in a
+    full checkpoint, else the Hydra config of the run folder
+    (``RUN/.hydra/config.yaml`` beside ``RUN/checkpoints/``). ``sensors`` and
+    ``action``: what the policy itself records (files from before either
+    record neither).
     """
     import torch
 
-    if pretrained.is_pretrained(str(path)):
-        return {"resolution": int(pretrained.card(pretrained.name_of(str(path)), field="policy")["resolution"])}
-    path = Path(path)
-    env = {}
+    file = checkpoint_file(str(path))
+    payload = {}
     try:
-        payload = torch.load(path, map_location="cpu", weights_only=True)
-        if isinstance(payload, dict) and isinstance(payload.get("config"), dict):
-            env = payload["config"].get("env") or {}
+        payload = torch.load(file, map_location="cpu", weights_only=True)
     except Exception:  # unreadable files are reported by the checkpoint loader itself
-        env = {}
+        payload = {}
+    payload = payload if isinstance(payload, dict) else {}
+    policy = payload.get("policy") if isinstance(payload.get("policy"), dict) else payload
+    hints = {k: policy[k] for k in ("sensors", "action") if k in policy}
+    if pretrained.is_pretrained(str(path)):
+        return {**hints, "resolution": int(pretrained.card(pretrained.name_of(str(path)), field="policy")["resolution"])}
+    env = payload["config"].get("env") or {} if isinstance(payload.get("config"), dict) else {}
     if not env:
-        hydra_cfg = path.resolve().parent.parent / ".hydra" / "config.yaml"
+        hydra_cfg = file.resolve().parent.parent / ".hydra" / "config.yaml"
         if hydra_cfg.is_file():
             try:
                 env = (yaml.safe_load(hydra_cfg.read_text()) or {}).get("env") or {}
             except yaml.YAMLError:
                 env = {}
-    return {k: env[k] for k in ("resolution",) if isinstance(env, dict) and k in env}
+    return {**hints, **{k: env[k] for k in ("resolution",) if isinstance(env, dict) and k in env}}
 
 
 def load_policy(spec: str, env, name: str | None = None, baseline_config=None) -> LoadedPolicy:

@@ -11,7 +11,9 @@ reads them. With the same env seed and batch size, the same numbers come out.
 
 Learned policies act by :data:`DEFAULT_ACTIONS`: ``sampled`` draws each action
 from the policy's distribution (Habitat's evaluation, the paper's numbers),
-``argmax`` takes its mode; oracle baselines are deterministic by construction.
+``argmax`` takes its mode (under ``env.action=velocity``, the TanhNormal's
+deterministic command, torchrl's ``ExplorationType.DETERMINISTIC``); oracle
+baselines are deterministic by construction.
 """
 
 from __future__ import annotations

@@ -41,16 +41,21 @@ from dataclasses import dataclass, field
 import torch
 from tensordict.nn import TensorDictModule, TensorDictSequential
 from torch import nn
+from torchrl.data import Bounded
 from torchrl.data import Categorical as CategoricalSpec
 from torchrl.data import Composite, OneHot
-from torchrl.modules import OneHotCategorical, ProbabilisticActor, ValueOperator
+from torchrl.modules import NormalParamExtractor, OneHotCategorical, ProbabilisticActor, TanhNormal, ValueOperator
 
 from falcon import keys
 from falcon.errors import FalconInputError
 from falcon.modules.recurrent_core import RecurrentTrunk
 from falcon.modules.variants import PolicyVariant, get_variant
 
-__all__ = ["PolicyModules", "build_policy", "make_actor_head", "make_critic_head", "spec_sensors", "specs_to_sizes"]
+__all__ = ["PolicyModules", "build_policy", "make_actor_head", "make_critic_head", "make_velocity_actor_head",
+           "spec_action", "spec_sensors", "specs_to_sizes"]
+
+#: the action types a policy is built for: discrete (Categorical logits) | velocity (TanhNormal over [low, high])
+ACTIONS = ("discrete", "velocity")
 
 
 def make_actor_head(hidden_size: int, num_actions: int) -> TensorDictModule:
@@ -59,6 +64,19 @@ def make_actor_head(hidden_size: int, num_actions: int) -> TensorDictModule:
     nn.init.orthogonal_(linear.weight, gain=0.01)
     nn.init.zeros_(linear.bias)
     return TensorDictModule(linear, in_keys=[keys.LATENT], out_keys=[keys.LOGITS])
+
+
+def make_velocity_actor_head(hidden_size: int, action_dim: int) -> TensorDictModule:
+    """``LATENT -> (LOC, SCALE)`` of a TanhNormal: one Linear (orthogonal, gain 0.01) and torchrl's NormalParamExtractor.
+
+    At initialisation loc is ~0 and scale ~1 (its biased softplus), so the first
+    commands spread over the whole box, as the discrete head's near-uniform start.
+    """
+    linear = nn.Linear(hidden_size, 2 * action_dim)
+    nn.init.orthogonal_(linear.weight, gain=0.01)
+    nn.init.zeros_(linear.bias)
+    return TensorDictModule(nn.Sequential(linear, NormalParamExtractor()), in_keys=[keys.LATENT],
+                            out_keys=[keys.LOC, keys.SCALE])
 
 
 def make_critic_head(hidden_size: int) -> ValueOperator:
@@ -83,13 +101,37 @@ def spec_sensors(observation_spec: Composite) -> tuple[str, ...]:
     return tuple(k for k in keys.SENSOR_KEYS if k in present)
 
 
+def _action_leaf(action_spec):
+    return _leaf(action_spec, keys.ACTION, "action_spec") if isinstance(action_spec, Composite) else action_spec
+
+
+def spec_action(action_spec) -> str:
+    """The action type of an env's action spec: ``discrete`` (Categorical / OneHot) or ``velocity`` (Bounded float)."""
+    spec = _action_leaf(action_spec)
+    if isinstance(spec, (CategoricalSpec, OneHot)):
+        return "discrete"
+    if isinstance(spec, Bounded) and spec.dtype.is_floating_point:
+        return "velocity"
+    raise FalconInputError(f"expected a Categorical or OneHot spec (env.action=discrete) or a float Bounded spec "
+                           f"(env.action=velocity), got {type(spec).__name__}", field=f"action_spec.{keys.ACTION}")
+
+
+def _bounds(spec: Bounded) -> tuple[torch.Tensor, torch.Tensor]:
+    """The (dim,) low and high of a Bounded spec that may carry batch dims (every sub-env has the same box)."""
+    dim = int(spec.shape[-1])
+    return (spec.space.low.reshape(-1, dim)[0].detach().clone().float(),
+            spec.space.high.reshape(-1, dim)[0].detach().clone().float())
+
+
 def specs_to_sizes(observation_spec: Composite, action_spec) -> dict:
     """Sizes the networks need, read from the env's specs (batch dims ignored).
 
     Returns ``depth_shape`` ``(C, h, w)`` and ``lidar_shape`` ``(C, N)`` (None
     for a sensor the env lacks; at least one is present), ``goal_dim``,
-    ``num_prev_actions``, ``num_actions`` and ``one_hot`` (True for a
-    ``OneHot`` action spec).
+    ``action`` (:func:`spec_action`) and, for discrete actions,
+    ``num_prev_actions``, ``num_actions`` and ``one_hot`` (True for a ``OneHot``
+    action spec); for velocity, ``action_dim`` and the box ``action_low`` /
+    ``action_high`` (``num_actions`` is then the action's width).
     """
     if not isinstance(observation_spec, Composite):
         raise FalconInputError(f"expected a Composite spec, got {type(observation_spec).__name__}", field="observation_spec")
@@ -106,18 +148,25 @@ def specs_to_sizes(observation_spec: Composite, action_spec) -> dict:
         raise FalconInputError(f"expected (C, h, w), got shape {tuple(depth.shape)}", field=f"observation_spec.{keys.DEPTH}")
     if lidar is not None and lidar.ndim < 2:
         raise FalconInputError(f"expected (C, N), got shape {tuple(lidar.shape)}", field=f"observation_spec.{keys.LIDAR}")
+    sizes = {
+        "depth_shape": tuple(int(s) for s in depth.shape[-3:]) if depth is not None else None,
+        "lidar_shape": tuple(int(s) for s in lidar.shape[-2:]) if lidar is not None else None,
+        "goal_dim": int(goal.shape[-1]),
+        "action": spec_action(action_spec),
+    }
+    spec = _action_leaf(action_spec)
+    if sizes["action"] == "velocity":
+        dim = int(spec.shape[-1])
+        if not (prev.dtype.is_floating_point and prev.ndim >= 1 and int(prev.shape[-1]) == dim):
+            raise FalconInputError(f"expected a float spec of width {dim} (the previous velocity command), got "
+                                   f"{type(prev).__name__} {tuple(prev.shape)} {prev.dtype}",
+                                   field=f"observation_spec.{keys.PREV_ACTION}")
+        low, high = _bounds(spec)
+        return {**sizes, "action_dim": dim, "num_actions": dim, "action_low": low, "action_high": high,
+                "num_prev_actions": None, "one_hot": False}
     if not isinstance(prev, CategoricalSpec):
         raise FalconInputError(f"expected a Categorical spec, got {type(prev).__name__}", field=f"observation_spec.{keys.PREV_ACTION}")
-    if isinstance(action_spec, Composite):
-        action_spec = _leaf(action_spec, keys.ACTION, "action_spec")
-    if isinstance(action_spec, CategoricalSpec):
-        num_actions, one_hot = int(action_spec.space.n), False
-    elif isinstance(action_spec, OneHot):
-        num_actions, one_hot = int(action_spec.space.n), True
-    else:
-        raise FalconInputError(
-            f"expected a Categorical or OneHot spec, got {type(action_spec).__name__}", field=f"action_spec.{keys.ACTION}"
-        )
+    num_actions, one_hot = int(spec.space.n), isinstance(spec, OneHot)
     num_prev = int(prev.space.n)
     if num_prev != num_actions + 1:
         raise FalconInputError(
@@ -125,18 +174,25 @@ def specs_to_sizes(observation_spec: Composite, action_spec) -> dict:
             "(0 = episode start, else action + 1)",
             field=f"observation_spec.{keys.PREV_ACTION}",
         )
-    return {
-        "depth_shape": tuple(int(s) for s in depth.shape[-3:]) if depth is not None else None,
-        "lidar_shape": tuple(int(s) for s in lidar.shape[-2:]) if lidar is not None else None,
-        "goal_dim": int(goal.shape[-1]),
-        "num_prev_actions": num_prev,
-        "num_actions": num_actions,
-        "one_hot": one_hot,
-    }
+    return {**sizes, "num_prev_actions": num_prev, "num_actions": num_actions, "one_hot": one_hot}
 
 
-def _probabilistic(module, num_actions: int, one_hot: bool) -> ProbabilisticActor:
-    if one_hot:
+def _probabilistic(module, sizes: dict) -> ProbabilisticActor:
+    """The sampling actor over ``module``'s outputs: Categorical on logits, or TanhNormal on (loc, scale) in the box."""
+    if sizes["action"] == "velocity":
+        low, high = sizes["action_low"], sizes["action_high"]
+        return ProbabilisticActor(
+            module,
+            in_keys={"loc": keys.LOC, "scale": keys.SCALE},
+            out_keys=[keys.ACTION],
+            spec=Bounded(low, high, shape=low.shape),
+            distribution_class=TanhNormal,
+            distribution_kwargs={"low": low, "high": high},
+            return_log_prob=True,
+            log_prob_key=keys.ACTION_LOG_PROB,
+        )
+    num_actions = sizes["num_actions"]
+    if sizes["one_hot"]:
         dist, spec = OneHotCategorical, OneHot(num_actions)
     else:
         dist, spec = torch.distributions.Categorical, CategoricalSpec(num_actions)
@@ -164,6 +220,7 @@ class PolicyModules:
     policy: ProbabilisticActor
     value: TensorDictSequential
     primer: object
+    action: str = "discrete"  # ACTIONS: what a checkpoint records (env.action)
     network: nn.ModuleDict = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -213,18 +270,21 @@ def build_policy(observation_spec: Composite, action_spec, variant: str | Policy
     variant = get_variant(variant, **overrides)
     sizes = specs_to_sizes(observation_spec, action_spec)
     trunk = RecurrentTrunk(variant, sizes["depth_shape"], sizes["goal_dim"], sizes["num_prev_actions"],
-                           lidar_shape=sizes["lidar_shape"])
-    actor_head = make_actor_head(variant.hidden_size, sizes["num_actions"])
+                           lidar_shape=sizes["lidar_shape"], prev_action_dim=sizes.get("action_dim"))
+    if sizes["action"] == "velocity":
+        actor_head = make_velocity_actor_head(variant.hidden_size, sizes["action_dim"])
+    else:
+        actor_head = make_actor_head(variant.hidden_size, sizes["num_actions"])
     critic_head = make_critic_head(variant.hidden_size)
-    n, one_hot = sizes["num_actions"], sizes["one_hot"]
     return PolicyModules(
         variant=variant,
-        num_actions=n,
+        num_actions=sizes["num_actions"],
         trunk=trunk,
         actor_head=actor_head,
         critic_head=critic_head,
-        actor_head_probabilistic=_probabilistic(actor_head, n, one_hot),
-        policy=_probabilistic(TensorDictSequential(trunk, actor_head), n, one_hot),
+        actor_head_probabilistic=_probabilistic(actor_head, sizes),
+        policy=_probabilistic(TensorDictSequential(trunk, actor_head), sizes),
         value=TensorDictSequential(trunk, critic_head),
         primer=trunk.make_primer(),
+        action=sizes["action"],
     )

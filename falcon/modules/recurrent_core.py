@@ -5,7 +5,8 @@ SPEC §5 (habitat-baselines' ``PointNavResNetNet``)::
     depth        -> depth encoder (visual_encoder.py)      -> hidden   (when the env has depth)
     lidar        -> lidar encoder (lidar_encoder.py)       -> hidden   (when the env has lidar)
     pointgoal    -> Linear(3 -> 32)                          -> 32
-    prev_action  -> Embedding(5, 32)                         -> 32
+    prev_action  -> Embedding(5, 32)                         -> 32   (env.action=discrete)
+                 or Linear(2 -> 32) of the previous (v, ω)   -> 32   (env.action=velocity)
     concat -> 2-layer torchrl LSTMModule(hidden) -> keys.LATENT (δ_R)
 
 The sensors are those of the env's observation spec (``env.sensors``; ``sensors``
@@ -54,14 +55,18 @@ class ObservationEncoder(nn.Module):
         variant: the network sizes.
         depth_shape: ``(C, h, w)`` of the depth observation, or None for an env without depth.
         goal_dim: width of the point goal (3: ``[d, cos θ, sin θ]``).
-        num_prev_actions: values ``prev_action`` takes (5: 0 = episode start, else action + 1).
+        num_prev_actions: values ``prev_action`` takes (5: 0 = episode start, else action + 1); unused
+            under velocity control.
         lidar_shape: ``(C, N)`` of the lidar observation, or None (the default) for an env without lidar.
+        prev_action_dim: width of a continuous ``prev_action`` (the previous velocity command, zeros at an
+            episode start), or None (the default) for discrete actions.
 
     ``forward`` takes the sensors' tensors in the order of :attr:`sensors`, then pointgoal and prev_action.
     """
 
     def __init__(self, variant: PolicyVariant, depth_shape: tuple[int, ...] | None, goal_dim: int,
-                 num_prev_actions: int, lidar_shape: tuple[int, ...] | None = None):
+                 num_prev_actions: int | None, lidar_shape: tuple[int, ...] | None = None,
+                 prev_action_dim: int | None = None):
         super().__init__()
         if depth_shape is None and lidar_shape is None:
             raise FalconInputError(f"no sensor: the policy needs one of {list(keys.SENSOR_KEYS)} (env.sensors)",
@@ -76,7 +81,13 @@ class ObservationEncoder(nn.Module):
         else:
             self.lidar_encoder = None
         self.goal_encoder = nn.Linear(goal_dim, variant.goal_embed)
-        self.action_embedding = nn.Embedding(num_prev_actions, variant.action_embed)
+        # (a discrete encoder registers only action_embedding, as before: old checkpoints load)
+        if prev_action_dim is None:
+            self.action_embedding = nn.Embedding(num_prev_actions, variant.action_embed)
+            self.action_encoder = None
+        else:
+            self.action_embedding = None
+            self.action_encoder = nn.Linear(prev_action_dim, variant.action_embed)
         encoders = {keys.DEPTH: self.depth_encoder, keys.LIDAR: self.lidar_encoder}
         #: the sensor keys this encoder reads, in the order of keys.SENSOR_KEYS
         self.sensors = tuple(k for k in keys.SENSOR_KEYS if encoders[k] is not None)
@@ -89,11 +100,14 @@ class ObservationEncoder(nn.Module):
         if len(sensors) != len(self.sensors):
             raise TypeError(f"expected the tensors of {list(self.sensors)}, pointgoal and prev_action; "
                             f"got {len(inputs)} tensors")
-        if prev_action.dim() == pointgoal.dim():  # tolerate a trailing singleton (B, 1)
-            prev_action = prev_action.squeeze(-1)
+        if self.action_encoder is not None:
+            action = self.action_encoder(prev_action.to(pointgoal.dtype))
+        else:
+            if prev_action.dim() == pointgoal.dim():  # tolerate a trailing singleton (B, 1)
+                prev_action = prev_action.squeeze(-1)
+            action = self.action_embedding(prev_action.long())
         return torch.cat(
-            [*(enc(x) for enc, x in zip(self._sensor_encoders, sensors)), self.goal_encoder(pointgoal),
-             self.action_embedding(prev_action.long())],
+            [*(enc(x) for enc, x in zip(self._sensor_encoders, sensors)), self.goal_encoder(pointgoal), action],
             dim=-1,
         )
 
@@ -106,10 +120,11 @@ class RecurrentTrunk(TensorDictModuleBase):
     """
 
     def __init__(self, variant: PolicyVariant, depth_shape: tuple[int, ...] | None, goal_dim: int = 3,
-                 num_prev_actions: int = 5, lidar_shape: tuple[int, ...] | None = None):
+                 num_prev_actions: int | None = 5, lidar_shape: tuple[int, ...] | None = None,
+                 prev_action_dim: int | None = None):
         super().__init__()
         self.variant = variant
-        encoder = ObservationEncoder(variant, depth_shape, goal_dim, num_prev_actions, lidar_shape)
+        encoder = ObservationEncoder(variant, depth_shape, goal_dim, num_prev_actions, lidar_shape, prev_action_dim)
         #: the sensor keys the policy reads (what a checkpoint records), in the order of keys.SENSOR_KEYS
         self.sensors = encoder.sensors
         observations = [*self.sensors, keys.POINTGOAL, keys.PREV_ACTION]

@@ -5,6 +5,14 @@ Every field has its unit in the comment. ``validate()`` raises
 so an impossible config fails at construction, not ten thousand steps later.
 The TorchRL layer's :class:`falcon.envs.config.EnvConfig` extends it with the
 dataset and the env's own reward.
+
+``action`` picks the robot's controls: ``discrete`` (the paper's STOP / FORWARD /
+TURN_LEFT / TURN_RIGHT) or ``velocity``, one ``[v, ω]`` command per step
+(m/s, rad/s) clipped to :meth:`SimConfig.velocity_bounds`, as Habitat's velocity
+action clips. Under velocity control STOP counts as called at a step whose
+commanded ``v < stop_speed`` ends within ``success_distance`` (geodesic) of the
+goal: that step succeeds and ends the episode. Slow driving farther out ends
+nothing (an episode then ends by success, a human collision or ``max_steps``).
 """
 
 from __future__ import annotations
@@ -13,8 +21,11 @@ import logging
 import math
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from falcon import keys
 from falcon.errors import FalconInputError
+from falcon.sim.robot import RobotConfig
 
 log = logging.getLogger(__name__)
 
@@ -23,6 +34,7 @@ RENDERER_BACKENDS = ("auto", "embree", "gl")
 # How the humans perceive the robot: false (they walk through it, as in the paper) | orca (an agent of their ORCA).
 HUMANS_SEE_ROBOT = ("false", "orca")
 SENSORS = keys.SENSOR_KEYS  # what env.sensors may list: depth (the camera) | lidar (falcon/sim/camera/lidar.py)
+ACTIONS = ("discrete", "velocity")  # what env.action may be: the paper's four actions | [v, ω] commands
 MIN_LIDAR_BEAMS, MAX_LIDAR_BEAMS = 8, 4096  # beams of a scan: fewer is no scan (the lidar encoder's stride-2 convs need 8)
 
 
@@ -39,6 +51,10 @@ class SimConfig:
     resolution: int = 128  # depth image side, pixels (paper 256)
     max_steps: int = 500  # steps before truncation
     dt: float = 0.25  # seconds of simulated time per step
+    action: str = "discrete"  # discrete (STOP / FORWARD / TURN_LEFT / TURN_RIGHT, the paper's) | velocity ([v, ω] per step)
+    max_linear_speed: float = 1.0  # m/s, action=velocity: v is clipped to [0, this]; STL's robot speed
+    max_angular_speed: float | None = None  # rad/s, action=velocity: ω is clipped to [-this, this]; null: the discrete turn rate (10° per dt)
+    stop_speed: float = 0.1  # m/s, action=velocity: v below this within success_distance is STOP, in (0, max_linear_speed)
     success_distance: float = 0.2  # metres, geodesic, for success on STOP
     humans: bool = True  # False: no humans (PointNav pretraining)
     max_humans: int = 6  # M, slots for humans in privileged tensors
@@ -90,12 +106,38 @@ class SimConfig:
             raise bad("future_horizon", self.future_horizon, "an integer >= 1")
         if not self.psc_distance > 0:
             raise bad("psc_distance", self.psc_distance, "metres > 0")
+        self._validate_action()
         self._validate_sensors()
         self._validate_robot_sight()
         if isinstance(self.episode_cache_mib, bool) or not (isinstance(self.episode_cache_mib, (int, float))
                                                               and self.episode_cache_mib >= 0):
             raise bad("episode_cache_mib", self.episode_cache_mib, "MiB >= 0")
         return self
+
+    def velocity_bounds(self, robot: RobotConfig | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """``(low, high)``, each (2,) float64: the bounds of a velocity command ``[v m/s, ω rad/s]``.
+
+        ``low = [0, -ω_max]``, ``high = [max_linear_speed, ω_max]``, with ``ω_max``
+        ``max_angular_speed`` or, where that is None, the discrete turn rate
+        ``robot.turn_rate`` (``RobotConfig(dt=self.dt)`` when ``robot`` is None).
+        """
+        w = (robot or RobotConfig(dt=self.dt)).turn_rate if self.max_angular_speed is None else self.max_angular_speed
+        return np.array([0.0, -float(w)]), np.array([float(self.max_linear_speed), float(w)])
+
+    def _validate_action(self) -> None:
+        """env.action and the velocity keys (checked whichever the action, as the lidar keys are)."""
+        bad = invalid
+        if self.action not in ACTIONS:
+            raise bad("action", self.action, " | ".join(ACTIONS))
+        v = self.max_linear_speed
+        if not (_is_number(v) and v > 0):
+            raise bad("max_linear_speed", v, "finite m/s > 0")
+        w = self.max_angular_speed
+        if w is not None and not (_is_number(w) and w > 0):
+            raise bad("max_angular_speed", w, "finite rad/s > 0, or null (the discrete turn rate)")
+        stop = self.stop_speed
+        if not (_is_number(stop) and 0 < stop < v):
+            raise bad("stop_speed", stop, f"m/s in (0, max_linear_speed = {v})")
 
     @property
     def robot_sight(self) -> str:

@@ -1,13 +1,17 @@
-"""The robot: a disc with discrete actions that slides along walls (SPEC §1), and human contact.
+"""The robot: a disc driven by discrete actions or velocity commands that slides along walls (SPEC §1), and human contact.
 
-Actions: 0 STOP, 1 FORWARD, 2 TURN_LEFT, 3 TURN_RIGHT. A forward step is cut
-into sub-steps; each sub-step that would leave the navigable cells (the grid is
-already eroded by the robot radius, so the centre must stay on them) keeps only
-its part tangential to the obstacle, as Habitat's ``allow_sliding`` does, and
-raises the step's static-collision flag. The obstacle normal is the gradient of
-the grid's clearance field (distance to the nearest obstacle), with axis-aligned
-moves as the fallback where that gradient is flat. The robot never ends a step
-on a non-navigable cell it did not start on.
+Discrete actions (``env.action=discrete``, the paper's): 0 STOP, 1 FORWARD,
+2 TURN_LEFT, 3 TURN_RIGHT. Velocity commands (``env.action=velocity``): one
+``[v, ω]`` (m/s, rad/s) per step, integrated as a unicycle over ``dt`` with the
+midpoint rule (each sub-step turns half its ω·h, moves v·h along the heading,
+turns the other half). A move is cut into sub-steps of at most
+``RobotConfig.substep`` metres; each sub-step that would leave the navigable cells
+(the grid is already eroded by the robot radius, so the centre must stay on them)
+keeps only its part tangential to the obstacle, as Habitat's ``allow_sliding``
+does, and raises the step's static-collision flag. The obstacle normal is the
+gradient of the grid's clearance field (distance to the nearest obstacle), with
+axis-aligned moves as the fallback where that gradient is flat. The robot never
+ends a step on a non-navigable cell it did not start on.
 
 All B sub-environments are stepped together: their grids are packed once into
 flat arrays (:class:`RobotMotion`) and one compiled (numba) loop moves every
@@ -70,6 +74,11 @@ class RobotConfig:
         """Forward speed (m/s)."""
         return self.forward_step / self.dt
 
+    @property
+    def turn_rate(self) -> float:
+        """Turn rate of TURN_LEFT / TURN_RIGHT (rad/s): the default angular speed bound of velocity control."""
+        return math.radians(self.turn_angle_deg) / self.dt
+
 
 def _wrap_angle(a: np.ndarray) -> np.ndarray:
     """Angles to [-pi, pi)."""
@@ -128,13 +137,46 @@ class RobotMotion:
             out[fwd, :2], slid[fwd] = self._forward(poses[fwd, :2], poses[fwd, 2], scene[fwd])
         return out, slid
 
+    def step_velocity(self, poses, velocity, scene_index) -> tuple[np.ndarray, np.ndarray]:
+        """Drive each robot at ``velocity`` (B, 2) ``[v m/s, ω rad/s]`` for ``cfg.dt`` (see the module docstring).
+
+        ``poses`` (B, 3), ``scene_index`` (B,). The command is taken as given (the
+        simulator clips it to its bounds first); ``v`` must be >= 0. Each robot's move is cut into
+        ``ceil(v·dt / substep)`` sub-steps, so its path depends on its own command
+        only. Returns the new poses (yaw wrapped to [-π, π)) and ``slid`` (B,) bool,
+        True where a sub-step was blocked (the static-collision flag).
+        """
+        poses = np.ascontiguousarray(poses, dtype=np.float64)
+        velocity = np.ascontiguousarray(velocity, dtype=np.float64)
+        scene = np.asarray(scene_index).astype(np.int64).reshape(-1)
+        if poses.ndim != 2 or poses.shape[1] != 3 or velocity.shape != (len(poses), 2) or len(scene) != len(poses):
+            raise ValueError(
+                f"expected poses (B, 3), velocity (B, 2), scene_index (B,); got {poses.shape}, {velocity.shape}, {scene.shape}"
+            )
+        if not np.isfinite(velocity).all():
+            raise ValueError(f"velocity must be finite, got {velocity[~np.isfinite(velocity).all(axis=1)].tolist()}")
+        if np.any((scene < 0) | (scene >= len(self.navgrids))):
+            raise ValueError(f"scene_index must be in 0..{len(self.navgrids) - 1}, got {np.unique(scene).tolist()}")
+        if np.any(velocity[:, 0] < 0):
+            raise ValueError(f"v must be >= 0 (the robot does not reverse), got {velocity[velocity[:, 0] < 0, 0].tolist()}")
+        length = velocity[:, 0] * self.cfg.dt
+        turn = velocity[:, 1] * self.cfg.dt
+        n_sub = np.maximum(1, np.ceil(length / self.cfg.substep - 1e-9)).astype(np.int64)
+        xy = np.empty((len(poses), 2))
+        slid = np.empty(len(poses), dtype=bool)
+        _move_kernel(poses[:, :2].copy(), poses[:, 2].copy(), length, turn, n_sub, scene, self.navigable, self.normal,
+                     self.origin, self.cell, self.nx, self.ny, self.offset, xy, slid)
+        return np.concatenate([xy, _wrap_angle(poses[:, 2] + turn)[:, None]], axis=1), slid
+
     def _forward(self, xy: np.ndarray, yaw: np.ndarray, scene: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         n_sub = max(1, math.ceil(self.cfg.forward_step / self.cfg.substep - 1e-9))
+        n = len(xy)
         new = np.empty_like(xy)
-        slid = np.empty(len(xy), dtype=bool)
-        _forward_kernel(
-            np.ascontiguousarray(xy), np.ascontiguousarray(yaw), scene, self.cfg.forward_step, n_sub,
-            self.navigable, self.normal, self.origin, self.cell, self.nx, self.ny, self.offset, new, slid,
+        slid = np.empty(n, dtype=bool)
+        _move_kernel(
+            np.ascontiguousarray(xy), np.ascontiguousarray(yaw), np.full(n, self.cfg.forward_step), np.zeros(n),
+            np.full(n, n_sub, dtype=np.int64), scene, self.navigable, self.normal, self.origin, self.cell, self.nx,
+            self.ny, self.offset, new, slid,
         )
         return new, slid
 
@@ -150,22 +192,29 @@ def _cell_index(x, y, s, origin, cell, nx, ny, offset):
 
 
 @numba.njit(cache=True)
-def _forward_kernel(xy, yaw, scene, length, n_sub, navigable, normal, origin, cell, nx, ny, offset, out, slid):
-    """Forward moves of ``length`` m in ``n_sub`` sub-steps with sliding (see the module docstring).
+def _move_kernel(xy, yaw, length, turn, n_sub, scene, navigable, normal, origin, cell, nx, ny, offset, out, slid):
+    """Moves of ``length[b]`` m turning by ``turn[b]`` rad, in ``n_sub[b]`` sub-steps, with sliding.
 
-    Each sub-step takes the first navigable candidate of: the straight sub-step;
-    its part tangential to the obstacle; that part nudged away from the wall (a
-    staircase boundary, where a wall lies at an angle to the grid, can clip the
-    tangent on a cell corner); the larger axis part; the smaller axis part. None:
-    the robot stays for that sub-step.
+    FORWARD is ``turn = 0``; a velocity command ``length = v·dt, turn = ω·dt``.
+    Sub-step k moves ``length / n`` along ``yaw + (k + ½)·turn / n`` (the midpoint
+    rule: half its turn before the move, half after); the caller turns the pose.
+    A blocked sub-step takes the first navigable candidate of: its part tangential
+    to the obstacle; that part nudged away from the wall (a staircase boundary,
+    where a wall lies at an angle to the grid, can clip the tangent on a cell
+    corner); the larger axis part; the smaller axis part. None: the robot stays
+    for that sub-step. (One kernel for both controls: a helper taking the grid
+    arrays cost ~40 % in array reference counting.)
     """
-    h = length / n_sub
     for b in range(xy.shape[0]):
         s = scene[b]
         px, py = xy[b, 0], xy[b, 1]
-        dx, dy = h * math.cos(yaw[b]), h * math.sin(yaw[b])
+        n = n_sub[b]
+        h = length[b] / n
+        dyaw = turn[b] / n
         hit = False
-        for _ in range(n_sub):
+        for k in range(n if h > 0.0 else 0):
+            heading = yaw[b] + (k + 0.5) * dyaw
+            dx, dy = h * math.cos(heading), h * math.sin(heading)
             i = _cell_index(px + dx, py + dy, s, origin, cell, nx, ny, offset)
             if i >= 0 and navigable[i]:
                 px, py = px + dx, py + dy

@@ -3,7 +3,10 @@
 One :class:`SocialNavSimulator` steps every sub-environment at once: robot motion
 on the navigation grids, the ORCA crowd, swept human-collision checks, geodesic
 progress, termination, SPEC §8 metrics and the sensors ``env.sensors`` names (the
-depth camera, the planar lidar). It knows nothing of torch;
+depth camera, the planar lidar). ``env.action`` picks the controls: discrete
+actions (B,) or velocity commands (B, 2) ``[v, ω]``, clipped to
+:meth:`SimConfig.velocity_bounds` (the STOP rule of velocity control is in
+:mod:`falcon.sim.config`). It knows nothing of torch;
 :class:`falcon.envs.socialnav_env.SocialNavEnv` wraps it for TorchRL and
 :mod:`falcon.envs.gym_env` for gymnasium.
 """
@@ -76,6 +79,8 @@ class SocialNavSimulator:
         self.lidar_rng = np.random.default_rng((seed, _LIDAR_NOISE_STREAM))
         announce_kernel_compilation()  # a cold numba cache's compile (here and at the first step) says so
         self.motion = RobotMotion(world.navgrids, self.robot_cfg)
+        self.velocity_control = cfg.action == "velocity"
+        self.velocity_low, self.velocity_high = cfg.velocity_bounds(self.robot_cfg)
         self._robot_seen = cfg.robot_sight == "orca"  # env.humans_see_robot: the robot is an agent of the humans' ORCA
         self.crowd = Crowd(b, m, crowd or CrowdConfig(dt=cfg.dt, avoid_robot=self._robot_seen,
                                                       robot_radius=self.robot_cfg.radius,
@@ -90,7 +95,7 @@ class SocialNavSimulator:
         self.metrics = EpisodeMetricsAccumulator(b, MetricsConfig(
             success_distance=cfg.success_distance, personal_space=cfg.psc_distance,
             collision_distance=self.robot_cfg.radius + self.crowd.cfg.human_radius,
-            robot_speed=self.robot_cfg.speed, dt=cfg.dt))
+            robot_speed=cfg.max_linear_speed if self.velocity_control else self.robot_cfg.speed, dt=cfg.dt))
         self._floor_z = np.array([g.floor_z for g in world.navgrids])
         self.episode_cache = EpisodeCache(world, b, cfg.episode_cache_mib)
         self.episode_cache.prepare(self.crowd, cfg.humans, m)
@@ -102,7 +107,8 @@ class SocialNavSimulator:
         self.pose = np.zeros((b, 3))
         self.goal = np.zeros((b, 2))
         self.steps = np.zeros(b, dtype=np.int64)
-        self.prev_action = np.zeros(b, dtype=np.int64)
+        # discrete: (B,) int, previous action + 1 (0 at a start); velocity: (B, 2) the previous clipped command (0 at a start)
+        self.prev_action = np.zeros((b, 2)) if self.velocity_control else np.zeros(b, dtype=np.int64)
         self.geodesic = np.zeros(b)
         self.geodesic_delta = np.zeros(b)
         self.static_collision = np.zeros(b, dtype=bool)
@@ -175,10 +181,16 @@ class SocialNavSimulator:
         self._render(envs)
 
     def step(self, actions: np.ndarray) -> None:
-        """Advance every sub-environment by one action (B,) in 0..3."""
-        actions = np.asarray(actions).astype(np.int64).reshape(self.num_envs)
+        """Advance every sub-environment by one action: (B,) in 0..3, or (B, 2) ``[v, ω]`` under velocity control."""
         p0 = self.pose[:, :2].copy()
-        self.pose, self.static_collision = self.motion.step(self.pose, actions, self.scene_index)
+        if self.velocity_control:
+            command = self._velocity_command(actions)
+            self.pose, self.static_collision = self.motion.step_velocity(self.pose, command, self.scene_index)
+            stop = command[:, 0] < self.cfg.stop_speed
+        else:
+            actions = np.asarray(actions).astype(np.int64).reshape(self.num_envs)
+            self.pose, self.static_collision = self.motion.step(self.pose, actions, self.scene_index)
+            stop = actions == STOP
         q0 = self.crowd.positions.copy()
         self.crowd.step(self.cfg.dt, robot_pos=self.pose[:, :2] if self._robot_seen else None)
         hits = human_collisions(p0, self.pose[:, :2], q0, self.crowd.positions, self.crowd.mask,
@@ -189,10 +201,14 @@ class SocialNavSimulator:
         self.geodesic_delta = new_geo - self.geodesic
         self.geodesic = new_geo
         self.steps += 1
-        self.prev_action = actions + 1
-        stop = actions == STOP
         self.success = stop & (self.geodesic < self.cfg.success_distance)
-        self.terminated = stop | (self.human_collision & self.cfg.end_on_human_collision)
+        if self.velocity_control:
+            self.prev_action = command
+            ended = self.success  # a slow step outside the success radius is driving, not STOP
+        else:
+            self.prev_action = actions + 1
+            ended = stop
+        self.terminated = ended | (self.human_collision & self.cfg.end_on_human_collision)
         self.truncated = (self.steps >= self.cfg.max_steps) & ~self.terminated
         self.metrics.update(self.pose[:, :2], self.human_distances(), self.crowd.mask,
                             collided=self.human_collision)
@@ -200,6 +216,19 @@ class SocialNavSimulator:
             self._render(every)
         else:  # a terminated episode's last frame is never read (no policy step, no bootstrap): skip it
             self._render(np.flatnonzero(~self.terminated))
+
+    def _velocity_command(self, actions) -> np.ndarray:
+        """(B, 2) ``[v, ω]`` clipped to the bounds; a wrong shape or a non-finite value is an error."""
+        command = np.asarray(actions, dtype=np.float64)
+        if command.shape != (self.num_envs, 2):
+            raise FalconInputError(f"velocity actions must be shaped ({self.num_envs}, 2) [v, ω], got {command.shape}",
+                                   path="SocialNavSimulator.step", field="action")
+        if not np.isfinite(command).all():
+            bad = command[~np.isfinite(command).all(axis=1)].tolist()
+            raise FalconInputError(f"velocity actions must be finite, got {bad}; accepted: [v, ω] within low "
+                                   f"{self.velocity_low.tolist()}, high {self.velocity_high.tolist()} (clipped there)",
+                                   path="SocialNavSimulator.step", field="action")
+        return np.clip(command, self.velocity_low, self.velocity_high)
 
     def _render(self, envs: np.ndarray) -> None:
         if len(envs) == 0:

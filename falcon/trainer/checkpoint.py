@@ -29,7 +29,7 @@ from torch import nn
 
 from falcon import pretrained
 from falcon.atomic import torch_save as atomic_torch_save
-from falcon.checkpoints import (FULL_FORMAT, check_sensors, first_mismatch, load_policy_checkpoint,
+from falcon.checkpoints import (FULL_FORMAT, check_action, check_sensors, first_mismatch, load_policy_checkpoint,
                                 load_state_dict_exactly, policy_file_name, policy_payload, read_checkpoint)
 from falcon.errors import FalconInputError
 
@@ -62,7 +62,8 @@ def scratch_reason(cfg) -> str:
 def init_policy_from(net, path: str | os.PathLike, reset_critic: bool = True) -> dict:
     """Loads pretrained weights into ``net`` (PointNav pretraining -> SocialNav).
 
-    The checkpoint must read the network's sensors (``env.sensors``) and
+    The checkpoint must read the network's sensors (``env.sensors``), output its
+    action type (``env.action``) and
     every tensor the two share by name must have the same shape, else one
     :class:`FalconInputError` names the first that differs and both shapes (a
     checkpoint of another model or ``env.resolution``). Names only one side
@@ -73,6 +74,7 @@ def init_policy_from(net, path: str | os.PathLike, reset_critic: bool = True) ->
     """
     payload = load_policy_checkpoint(path)
     check_sensors(payload, net.sensors, path=path, field="init_from")  # (else shared LSTM names would load silently)
+    check_action(payload, net.action, path=path, field="init_from")  # (the trunk's action input differs too)
     source = payload["network"]
     target = net.state_dict()
     shared = {name: tensor for name, tensor in source.items() if name in target}
