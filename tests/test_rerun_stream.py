@@ -41,6 +41,23 @@ def test_stream_is_valid_and_has_entities(env, tmp_path):
     assert "episode_0003" not in listing
 
 
+def test_a_lidar_only_velocity_stream_shows_the_returns_and_the_commands(tmp_path):
+    env = small_val_env(tmp_path / "data", sensors=["lidar"], action="velocity")
+    torch.manual_seed(0)
+    rollout = env.rollout(8, break_when_any_done=False)
+    path = tmp_path / "lidar.rrd"
+    rec = RerunRecorder(path, env, env_indices=[0], max_episodes=1)
+    rec.log_rollout(rollout)
+    rec.close()
+    subprocess.run([str(RERUN), "rrd", "verify", str(path)], check=True, capture_output=True)
+    listing = _entity_paths(path)
+    for entity in ("episode_0000/world/lidar", "episode_0000/action/v", "episode_0000/action/omega",
+                   "episode_0000/world/robot"):
+        assert entity in listing, entity
+    assert "episode_0000/depth" not in listing  # no camera in this env
+    env.close()
+
+
 def test_unknown_option_is_rejected(tmp_path):
     from falcon.errors import FalconInputError
     from falcon.viz.rerun_callback import RerunTrainingStream

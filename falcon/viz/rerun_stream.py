@@ -7,7 +7,9 @@ Per episode (entity prefix ``episode_<n>``) on the ``step`` timeline:
 - ``world/humans``, ``world/human_futures``: positions and true time-indexed futures;
 - ``world/predicted_futures``: the trajectory head's prediction, when the
   tensordict carries ``keys.AUX_HUMAN_FUTURE``;
-- ``depth``: the depth frame (metres); ``map/occupancy`` + ``map/robot``: the top-down grid;
+- ``depth``: the depth frame (metres), ``world/lidar``: the lidar's returns as points (the sensors
+  ``env.sensors`` names); ``map/occupancy`` + ``map/robot``: the top-down grid;
+- ``action/v``, ``action/omega``: the velocity command (``env.action=velocity``);
 - ``reward/<term>`` and ``reward/total``: every reward term as a time series.
 
 Open it with ``rerun FILE.rrd``. With ``episodes_per_file`` the stream is
@@ -39,6 +41,7 @@ HUMAN_COLOR = (255, 90, 40)
 FUTURE_COLOR = (255, 200, 0)
 PREDICTED_COLOR = (170, 0, 255)
 GOAL_COLOR = (0, 200, 80)
+LIDAR_COLOR = (0, 220, 220)
 
 
 class RerunRecorder:
@@ -198,8 +201,16 @@ class RerunRecorder:
             predicted = self._to_world(state.get(keys.AUX_HUMAN_FUTURE)[i].detach().numpy()[mask], pose)
             rec.log(f"{prefix}/world/predicted_futures", rr.LineStrips3D(
                 [np.c_[f, np.full(len(f), z + 0.15)] for f in predicted], colors=[PREDICTED_COLOR], radii=0.03))
-        depth = state.get(keys.DEPTH)[i, 0].numpy() * self.sim.renderer.max_depth
-        rec.log(f"{prefix}/depth", rr.DepthImage((depth * 1000).astype(np.uint16), meter=1000.0))
+        if keys.DEPTH in state.keys():  # (env.sensors without depth: lidar only)
+            depth = state.get(keys.DEPTH)[i, 0].numpy() * self.sim.renderer.max_depth
+            rec.log(f"{prefix}/depth", rr.DepthImage((depth * 1000).astype(np.uint16), meter=1000.0))
+        if keys.LIDAR in state.keys():
+            rec.log(f"{prefix}/world/lidar", rr.Points3D(self._lidar_points(state.get(keys.LIDAR)[i, 0].numpy(), pose, z),
+                                                         radii=0.03, colors=[LIDAR_COLOR]))
+        action = state.get(keys.ACTION)[i] if keys.ACTION in state.keys() else None
+        if action is not None and action.numel() == 2:  # env.action=velocity: the [v, ω] command of this step
+            rec.log(f"{prefix}/action/v", rr.Scalars(float(action[0])))
+            rec.log(f"{prefix}/action/omega", rr.Scalars(float(action[1])))
         cell = grid.world_to_cell(pose[:2])
         rec.log(f"{prefix}/map/robot", rr.Points2D([[cell[1], grid.shape[0] - 1 - cell[0]]], radii=3.0,
                                                    colors=[ROBOT_COLOR]))
@@ -207,6 +218,15 @@ class RerunRecorder:
         if keys.REWARD_TERMS in nxt.keys():
             for name, value in nxt.get(keys.REWARD_TERMS).items():
                 rec.log(f"{prefix}/reward/{name}", rr.Scalars(float(value[i].item())))
+
+    def _lidar_points(self, scan: np.ndarray, pose: np.ndarray, floor_z: float) -> np.ndarray:
+        """(K, 3) world points of a lidar scan's returns (beam k at 2πk/N CCW from the heading; misses left out)."""
+        lidar = self.sim.lidar
+        hit = scan < 1.0
+        angles = pose[2] + 2.0 * np.pi * np.arange(len(scan)) / len(scan)
+        r = scan * lidar.max_range
+        return np.c_[pose[0] + r * np.cos(angles), pose[1] + r * np.sin(angles),
+                     np.full(len(scan), floor_z + lidar.height)][hit]
 
     @staticmethod
     def _to_world(points_robot: np.ndarray, pose: np.ndarray) -> np.ndarray:
