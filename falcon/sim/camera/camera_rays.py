@@ -79,3 +79,33 @@ def fill_rays(
             origins[i, 1] = oy
             origins[i, 2] = oz
             tfar[i] = far
+
+
+def ray_chunks(scene_index: np.ndarray, n_threads: int, units_per_env: int, rays_per_unit: int,
+               cache: dict) -> list[tuple[int, int, list[tuple[int, int, int]]]]:
+    """Split a batch's rays into one chunk per thread, each with its embree calls (the camera's and the lidar's).
+
+    Rays are flat: unit ``u`` (an image row, or a whole scan) holds rays
+    ``[u·r, (u+1)·r)`` and sub-environment ``b`` holds units ``[b·k, (b+1)·k)``.
+    A chunk is ``(unit0, unit1, [(scene, ray0, ray1), ...])``; an embree call
+    covers consecutive rays of one scene. ``cache`` keeps the plan of each
+    scene assignment (they change only at episode resets).
+    """
+    key = scene_index.tobytes()
+    plan = cache.get(key)
+    if plan is not None:
+        return plan
+    k, r = units_per_env, rays_per_unit
+    total = len(scene_index) * k
+    n_chunks = max(1, min(n_threads, total))
+    cuts = np.linspace(0, total, n_chunks + 1).round().astype(np.int64)
+    scene_cuts = (np.flatnonzero(np.diff(scene_index)) + 1) * k * r  # rays where the scene changes
+    chunks = []
+    for u0, u1 in zip(cuts[:-1].tolist(), cuts[1:].tolist()):
+        ray0, ray1 = u0 * r, u1 * r
+        edges = [ray0, *scene_cuts[(scene_cuts > ray0) & (scene_cuts < ray1)].tolist(), ray1]
+        chunks.append((u0, u1, [(int(scene_index[a // (k * r)]), a, b) for a, b in zip(edges[:-1], edges[1:])]))
+    if len(cache) >= 1024:  # keep the cache small
+        cache.clear()
+    cache[key] = chunks
+    return chunks

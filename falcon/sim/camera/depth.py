@@ -46,7 +46,7 @@ import numpy as np
 import trimesh
 from embreex import mesh_construction, rtcore, rtcore_scene
 
-from falcon.sim.camera.camera_rays import fill_rays, pixel_coefficients
+from falcon.sim.camera.camera_rays import fill_rays, pixel_coefficients, ray_chunks
 from falcon.sim.camera.cylinders import composite_rows, cylinder_columns
 from falcon.sim.camera.depth_gl import gl_probe
 from falcon.sim.config import RENDERER_BACKENDS as BACKENDS
@@ -148,7 +148,7 @@ class DepthRenderer:
         """Build the embree scenes (or GL buffers), the camera coefficients, the thread pool; warm the kernels."""
         self._lateral, self._up = pixel_coefficients(self.resolution, self.hfov_deg)
         self._buffers: dict[tuple[int, int], dict[str, np.ndarray]] = {}
-        self._plans: dict[bytes, list] = {}  # scene_index bytes -> thread chunks (see _plan)
+        self._plans: dict[bytes, list] = {}  # scene_index bytes -> thread chunks (camera_rays.ray_chunks)
         self._pool = None
         self._scenes = []
         self._gl = None
@@ -260,7 +260,7 @@ class DepthRenderer:
             composite_rows(rows, buf["tfar"], 0, n_env * n, self._up, cam, floor_z, self.human_height,
                            buf["t_in"], buf["t_out"], buf["col_lo"], buf["col_hi"], self.max_depth)
             return out
-        chunks = self._plan(scene_index, n_env)
+        chunks = ray_chunks(scene_index[:n_env], self.num_threads, self.resolution, self.resolution, self._plans)
 
         def work(chunk: tuple[int, int, list[tuple[int, int, int]]]) -> None:
             row0, row1, calls = chunk
@@ -285,34 +285,6 @@ class DepthRenderer:
             for f in futures:
                 f.result()
         return out
-
-    def _plan(self, scene_index: np.ndarray, n_env: int) -> list[tuple[int, int, list[tuple[int, int, int]]]]:
-        """Split the batch's image rows into one chunk per thread, each with its embree calls.
-
-        A chunk is ``(row0, row1, [(scene, ray0, ray1), ...])`` over flattened rows
-        ``b * n + row``; an embree call covers consecutive rays of one scene.
-        """
-        key = scene_index.tobytes()
-        plan = self._plans.get(key)
-        if plan is not None:
-            return plan
-        n = self.resolution
-        total_rows = n_env * n
-        n_chunks = max(1, min(self.num_threads, total_rows))
-        row_cuts = np.linspace(0, total_rows, n_chunks + 1).round().astype(np.int64)
-        # Ray indices where the scene changes (between envs of different scenes).
-        scene_cuts = (np.flatnonzero(np.diff(scene_index)) + 1) * n * n
-        chunks = []
-        for row0, row1 in zip(row_cuts[:-1].tolist(), row_cuts[1:].tolist()):
-            ray0, ray1 = row0 * n, row1 * n
-            inner = scene_cuts[(scene_cuts > ray0) & (scene_cuts < ray1)].tolist()
-            edges = [ray0, *inner, ray1]
-            calls = [(int(scene_index[a // (n * n)]), a, b) for a, b in zip(edges[:-1], edges[1:])]
-            chunks.append((row0, row1, calls))
-        if len(self._plans) >= 1024:  # scene assignments change at episode resets; keep the cache small
-            self._plans.clear()
-        self._plans[key] = chunks
-        return chunks
 
     def _buffers_for(self, n_env: int, n_human: int) -> dict[str, np.ndarray]:
         """Reusable work arrays for a batch shape (allocated once per shape)."""

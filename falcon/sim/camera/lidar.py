@@ -42,6 +42,7 @@ import numpy as np
 import trimesh
 
 from falcon.errors import FalconInputError
+from falcon.sim.camera.camera_rays import ray_chunks
 from falcon.sim.camera.depth import DepthRenderer
 
 _WHERE = "LidarScanner"
@@ -191,7 +192,7 @@ class LidarScanner:
                 cylinder_ranges(buf["tfar"], env0, env1, self._cos_beam, self._sin_beam, cam, cos_yaw, sin_yaw,
                                 humans, human_mask, caster.human_radius)
 
-        chunks = self._plan(scene_index, n_env)
+        chunks = ray_chunks(scene_index[:n_env], self._caster.num_threads, 1, self.beams, self._plans)
         pool = caster._pool
         if pool is None or len(chunks) == 1:
             for chunk in chunks:
@@ -211,30 +212,6 @@ class LidarScanner:
             np.divide(ranges, far, out=out)
         np.minimum(out, np.float32(1.0), out=out)
         return out
-
-    def _plan(self, scene_index: np.ndarray, n_env: int) -> list[tuple[int, int, list[tuple[int, int, int]]]]:
-        """Split the batch's sub-environments into one chunk per thread, each with its embree calls.
-
-        A chunk is ``(env0, env1, [(scene, ray0, ray1), ...])``; an embree call covers the consecutive rays of
-        sub-environments of one scene.
-        """
-        key = scene_index.tobytes()
-        plan = self._plans.get(key)
-        if plan is not None:
-            return plan
-        n = self.beams
-        n_chunks = max(1, min(self._caster.num_threads, n_env))
-        env_cuts = np.linspace(0, n_env, n_chunks + 1).round().astype(np.int64)
-        scene_cuts = np.flatnonzero(np.diff(scene_index)) + 1  # envs where the scene changes
-        chunks = []
-        for env0, env1 in zip(env_cuts[:-1].tolist(), env_cuts[1:].tolist()):
-            edges = [env0, *scene_cuts[(scene_cuts > env0) & (scene_cuts < env1)].tolist(), env1]
-            calls = [(int(scene_index[a]), a * n, b * n) for a, b in zip(edges[:-1], edges[1:])]
-            chunks.append((env0, env1, calls))
-        if len(self._plans) >= 1024:  # scene assignments change at episode resets; keep the cache small
-            self._plans.clear()
-        self._plans[key] = chunks
-        return chunks
 
     def _buffers_for(self, n_env: int, n_human: int) -> dict[str, np.ndarray]:
         """Reusable work arrays for a batch shape (allocated once per shape)."""
