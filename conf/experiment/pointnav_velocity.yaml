@@ -24,5 +24,5 @@ trainer:
   num_threads: 1  # torch threads: the renderer takes the other core
   validation:
     episodes: 48  # human-free val episodes, the same for the policy and the random one
-    humans: false
-    num_envs: 8
+    humans: false  # human-free, as training
+    num_envs: 8  # sub-environments of the validation env
