@@ -83,6 +83,18 @@ def test_generated_episodes_follow_the_spec(loaded, home_episodes):
     assert np.std([e.start_yaw for e in home_episodes]) > 1.0  # yaws spread over the circle
 
 
+def test_generated_episodes_record_each_humans_attention(loaded, home_episodes, tmp_path):
+    """The sampler writes the attention env.distracted_fraction reads: the value a file without it derives."""
+    from falcon.sim.episodes.episodes import default_human_attention
+
+    scenes, _ = loaded
+    for ep in home_episodes:
+        np.testing.assert_array_equal(ep.human_attention, default_human_attention(ep.episode_id, ep.human_num))
+    path = save_episodes(tmp_path / "eps.json.gz", home_episodes[:3], scenes)
+    info = json.loads(gzip.decompress(path.read_bytes()))["episodes"][0]["info"]
+    assert [k for k in info if k.endswith("_attention")] == [f"human_{i}_attention" for i in range(home_episodes[0].human_num)]
+
+
 def test_generation_is_seeded(loaded, tmp_path):
     scenes, grids = loaded
     files = []

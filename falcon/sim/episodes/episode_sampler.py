@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from falcon.sim.episodes.episodes import HUMAN_SPEED_RANGE, Episode
+from falcon.sim.episodes.episodes import HUMAN_SPEED_RANGE, Episode, default_human_attention
 from falcon.sim.episodes.records import DEFAULT_GOAL_RADIUS, HUMAN_SPEED_LIMITS
 from falcon.sim.crowd.population import PopulationBins, humans_for_area
 from falcon.errors import FalconInputError
@@ -108,6 +108,8 @@ def sample_episodes(grid, scene_id: str, num: int, rng: np.random.Generator,
             human_speeds=rng.uniform(*HUMAN_SPEED_RANGE, size=len(waypoints)) * cfg.robot_speed,
             floor_z=float(grid.floor_z),
             goal_radius=cfg.goal_radius,
+            # recorded in the file (env.distracted_fraction reads it); the value a file without it derives
+            human_attention=default_human_attention(str(id_start + k), len(waypoints)),
         ))
     if short_of_hard:
         log.warning("%s: %d of %d episodes could not be made winding (geodesic/Euclidean >= %.2f)",

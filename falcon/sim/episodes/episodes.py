@@ -19,9 +19,10 @@ path relative to the scenes folder, as Habitat writes it. ``human_{i}_speed``
 drawn from the episode id and a seed: U(0.8, 1.2) x robot speed (SPEC §3).
 ``human_{i}_attention`` (optional, in [0, 1)) decides who ignores the robot
 under ``env.humans_see_robot=orca``: human i is distracted when it is below
-``env.distracted_fraction``. A human without it (every built-in dataset, whose
-cached files stay as they were) gets :func:`default_human_attention`: the i-th
-draw of U[0, 1) seeded by ``ATTENTION_SEED`` and the episode id.
+``env.distracted_fraction``. The built-in datasets record it (the sampler
+writes :func:`default_human_attention`); a human without it (files from before,
+the authors') gets that same value: the i-th draw of U[0, 1) seeded by
+``ATTENTION_SEED`` and the episode id, so a cached file behaves as a rebuilt one.
 
 As in Habitat, a split file whose ``episodes`` list is empty reads its episodes
 from the per-scene files in the ``content/`` folder beside it.
@@ -147,7 +148,7 @@ def episode_to_json(ep: Episode, scene) -> dict:
             info[f"human_{i}_waypoint_{w}_position"] = _point(scene, ep.human_waypoints[i, w], ep.floor_z)
         info[f"human_{i}_waypoint_0_rotation"] = yaw_to_quaternion(float(ep.human_start_yaw[i]), scene.to_project)
         info[f"human_{i}_speed"] = float(ep.human_speeds[i])
-        if ep.human_attention is not None:  # only where recorded: files of built-in datasets stay as they were
+        if ep.human_attention is not None:  # only where recorded (files from before and the authors' have none)
             info[f"human_{i}_attention"] = float(ep.human_attention[i])
     return {
         "episode_id": str(ep.episode_id),
