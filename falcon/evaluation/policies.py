@@ -84,7 +84,7 @@ def checkpoint_env_hints(path: str | Path) -> dict:
     hints = {k: policy[k] for k in ("sensors", "action") if k in policy}
     if pretrained.is_pretrained(str(path)):
         return {**hints, "resolution": int(pretrained.card(pretrained.name_of(str(path)), field="policy")["resolution"])}
-    env = payload["config"].get("env") or {} if isinstance(payload.get("config"), dict) else {}
+    env = (payload["config"].get("env") or {}) if isinstance(payload.get("config"), dict) else {}
     if not env:
         hydra_cfg = file.resolve().parent.parent / ".hydra" / "config.yaml"
         if hydra_cfg.is_file():
