@@ -169,6 +169,25 @@ def test_navgrid_obstacles_drop_unreachable_pockets():
     assert len(obstacles_for_navgrid(grid)) == 2
 
 
+def test_edge_deferring_to_a_covered_neighbour_still_gets_a_line():
+    """A box edge cut by RVO2's k-d tree where a segment crosses it (hypothesis found this scene).
+
+    The upper piece's nearest boundary is a foreign leg, so it defers to the lower piece, which the
+    segment's line covers. RVO2 emits no line for either and the agent steps 1 cm into the box.
+    """
+    segment = np.array([[-0.07578356, -0.20377311], [-1.70228494, 1.10480614]])
+    solid = np.array([[-1.55185196, 0.1795807], [-1.15775843, 0.1795807], [-1.15775843, 1.6621498], [-1.55185196, 1.6621498]])
+    polys = [ROOM, solid, segment]
+    p, vel = np.array([-0.76399554, 0.75428011]), np.array([0.74022549, -0.87847592])
+    pref = np.array([-0.41378524, 1.03095324])
+    radius, speed = 0.30102154385560304, 1.333267229998326
+    params = OrcaParams(time_horizon_obst=2.9402153711596655, time_step=DT)
+    assert wall_gap(p[None], polys, radius) > 0.01
+    new = orca_step(p[None], vel[None], pref[None], radius, speed, obstacles=ObstacleSet.from_polygons(polys),
+                    params=params)
+    assert wall_gap(advance_positions(p[None], new, DT), polys, radius) > -1e-6
+
+
 @st.composite
 def obstacle_scenes(draw):
     """A room with random boxes and segments, an agent outside them with a random preference."""

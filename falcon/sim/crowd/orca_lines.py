@@ -30,6 +30,30 @@ def box_dist_sq(box, node, px, py):
     return dx * dx + dy * dy
 
 
+_OPEN, _COVERED, _DELEGATED, _REDO = 0.0, 1.0, 2.0, 3.0  # candidate states in obstacle_lines
+
+
+@nb.njit(cache=True, inline="always")
+def _delegate(vertex, n_nb, cand_d, cand_e):
+    """An edge whose nearest boundary is a foreign leg leaves its line to the neighbouring edge from ``vertex``.
+
+    RVO2 skips such an edge, trusting the neighbour's own line. But the neighbour may be (or have
+    been) skipped as covered by a third edge's line, which covers the neighbour's velocity obstacle
+    and not the deferring edge's: a box edge cut by RVO2's k-d tree at a crossing segment let an
+    agent 1 cm into the box that way. The neighbour is therefore never skipped as covered: marked
+    ``_DELEGATED`` if not yet reached, ``_REDO`` (returns True: a second pass) if already skipped.
+    """
+    for k in range(n_nb):
+        if cand_e[k] == vertex:
+            if cand_d[k] == _COVERED:
+                cand_d[k] = _REDO
+                return True
+            if cand_d[k] == _OPEN:
+                cand_d[k] = _DELEGATED
+            return False
+    return False
+
+
 @nb.njit(cache=True, inline="always")
 def obstacle_lines(px, py, vx, vy, r, max_speed, tho, set_id, obst, lines, cand_d, cand_e, stack):
     """Write the obstacle ORCA lines of one agent to ``lines``; returns their count.
@@ -102,168 +126,183 @@ def obstacle_lines(px, py, vx, vy, r, max_speed, tho, set_id, obst, lines, cand_
     inv_t = 1.0 / tho
     r_sq = r * r
     n = 0
+    # After the sort, cand_d holds each candidate's state (see _delegate). Two passes:
+    # the second handles edges that were skipped as covered before another edge deferred to them.
     for q in range(n_nb):
-        o1 = cand_e[q]
-        o2 = NXT[o1]
-        r1x = P[o1, 0] - px
-        r1y = P[o1, 1] - py
-        r2x = P[o2, 0] - px
-        r2y = P[o2, 1] - py
-        covered = False
-        for j in range(n):
-            if (det(inv_t * r1x - lines[j, 0], inv_t * r1y - lines[j, 1], lines[j, 2], lines[j, 3]) - inv_t * r
-                    >= -RVO_EPSILON
-                    and det(inv_t * r2x - lines[j, 0], inv_t * r2y - lines[j, 1], lines[j, 2], lines[j, 3])
-                    - inv_t * r >= -RVO_EPSILON):
-                covered = True
-                break
-        if covered:
-            continue
-        dist_sq1 = r1x * r1x + r1y * r1y
-        dist_sq2 = r2x * r2x + r2y * r2y
-        ovx = P[o2, 0] - P[o1, 0]
-        ovy = P[o2, 1] - P[o1, 1]
-        s = (-r1x * ovx - r1y * ovy) / (ovx * ovx + ovy * ovy)
-        dist_sq_line = (-r1x - s * ovx) ** 2 + (-r1y - s * ovy) ** 2
-        if s < 0.0 and dist_sq1 <= r_sq:
-            # Collision with the left vertex; ignored if non-convex.
-            if CVX[o1]:
-                norm = math.sqrt(dist_sq1)
+        cand_d[q] = _OPEN
+    redo = False
+    for sweep in range(2):
+        if sweep == 1 and not redo:
+            break
+        for q in range(n_nb):
+            state = cand_d[q]
+            if sweep == 1 and state != _REDO:
+                continue
+            o1 = cand_e[q]
+            o2 = NXT[o1]
+            r1x = P[o1, 0] - px
+            r1y = P[o1, 1] - py
+            r2x = P[o2, 0] - px
+            r2y = P[o2, 1] - py
+            covered = False
+            for j in range(n if state == _OPEN else 0):
+                if (det(inv_t * r1x - lines[j, 0], inv_t * r1y - lines[j, 1], lines[j, 2], lines[j, 3]) - inv_t * r
+                        >= -RVO_EPSILON
+                        and det(inv_t * r2x - lines[j, 0], inv_t * r2y - lines[j, 1], lines[j, 2], lines[j, 3])
+                        - inv_t * r >= -RVO_EPSILON):
+                    covered = True
+                    break
+            if covered:
+                cand_d[q] = _COVERED
+                continue
+            dist_sq1 = r1x * r1x + r1y * r1y
+            dist_sq2 = r2x * r2x + r2y * r2y
+            ovx = P[o2, 0] - P[o1, 0]
+            ovy = P[o2, 1] - P[o1, 1]
+            s = (-r1x * ovx - r1y * ovy) / (ovx * ovx + ovy * ovy)
+            dist_sq_line = (-r1x - s * ovx) ** 2 + (-r1y - s * ovy) ** 2
+            if s < 0.0 and dist_sq1 <= r_sq:
+                # Collision with the left vertex; ignored if non-convex.
+                if CVX[o1]:
+                    norm = math.sqrt(dist_sq1)
+                    lines[n, 0] = 0.0
+                    lines[n, 1] = 0.0
+                    lines[n, 2] = -r1y / norm
+                    lines[n, 3] = r1x / norm
+                    n += 1
+                continue
+            if s > 1.0 and dist_sq2 <= r_sq:
+                # Collision with the right vertex; ignored if non-convex or left to the next edge.
+                if CVX[o2] and det(r2x, r2y, U[o2, 0], U[o2, 1]) >= 0.0:
+                    norm = math.sqrt(dist_sq2)
+                    lines[n, 0] = 0.0
+                    lines[n, 1] = 0.0
+                    lines[n, 2] = -r2y / norm
+                    lines[n, 3] = r2x / norm
+                    n += 1
+                continue
+            if 0.0 <= s <= 1.0 and dist_sq_line <= r_sq:
+                # Collision with the edge itself.
                 lines[n, 0] = 0.0
                 lines[n, 1] = 0.0
-                lines[n, 2] = -r1y / norm
-                lines[n, 3] = r1x / norm
+                lines[n, 2] = -U[o1, 0]
+                lines[n, 3] = -U[o1, 1]
                 n += 1
-            continue
-        if s > 1.0 and dist_sq2 <= r_sq:
-            # Collision with the right vertex; ignored if non-convex or left to the next edge.
-            if CVX[o2] and det(r2x, r2y, U[o2, 0], U[o2, 1]) >= 0.0:
-                norm = math.sqrt(dist_sq2)
-                lines[n, 0] = 0.0
-                lines[n, 1] = 0.0
-                lines[n, 2] = -r2y / norm
-                lines[n, 3] = r2x / norm
-                n += 1
-            continue
-        if 0.0 <= s <= 1.0 and dist_sq_line <= r_sq:
-            # Collision with the edge itself.
-            lines[n, 0] = 0.0
-            lines[n, 1] = 0.0
-            lines[n, 2] = -U[o1, 0]
-            lines[n, 3] = -U[o1, 1]
-            n += 1
-            continue
-        # No collision: legs. Seen obliquely, both legs come from one vertex;
-        # at a non-convex vertex the leg extends the cut-off line.
-        if s < 0.0 and dist_sq_line <= r_sq:
-            if not CVX[o1]:
                 continue
-            o2 = o1
-            leg1 = math.sqrt(dist_sq1 - r_sq)
-            llx = (r1x * leg1 - r1y * r) / dist_sq1
-            lly = (r1x * r + r1y * leg1) / dist_sq1
-            rlx = (r1x * leg1 + r1y * r) / dist_sq1
-            rly = (-r1x * r + r1y * leg1) / dist_sq1
-        elif s > 1.0 and dist_sq_line <= r_sq:
-            if not CVX[o2]:
-                continue
-            o1 = o2
-            leg2 = math.sqrt(dist_sq2 - r_sq)
-            llx = (r2x * leg2 - r2y * r) / dist_sq2
-            lly = (r2x * r + r2y * leg2) / dist_sq2
-            rlx = (r2x * leg2 + r2y * r) / dist_sq2
-            rly = (-r2x * r + r2y * leg2) / dist_sq2
-        else:
-            if CVX[o1]:
+            # No collision: legs. Seen obliquely, both legs come from one vertex;
+            # at a non-convex vertex the leg extends the cut-off line.
+            if s < 0.0 and dist_sq_line <= r_sq:
+                if not CVX[o1]:
+                    continue
+                o2 = o1
                 leg1 = math.sqrt(dist_sq1 - r_sq)
                 llx = (r1x * leg1 - r1y * r) / dist_sq1
                 lly = (r1x * r + r1y * leg1) / dist_sq1
-            else:
-                llx = -U[o1, 0]
-                lly = -U[o1, 1]
-            if CVX[o2]:
+                rlx = (r1x * leg1 + r1y * r) / dist_sq1
+                rly = (-r1x * r + r1y * leg1) / dist_sq1
+            elif s > 1.0 and dist_sq_line <= r_sq:
+                if not CVX[o2]:
+                    continue
+                o1 = o2
                 leg2 = math.sqrt(dist_sq2 - r_sq)
+                llx = (r2x * leg2 - r2y * r) / dist_sq2
+                lly = (r2x * r + r2y * leg2) / dist_sq2
                 rlx = (r2x * leg2 + r2y * r) / dist_sq2
                 rly = (-r2x * r + r2y * leg2) / dist_sq2
             else:
-                rlx = U[o1, 0]
-                rly = U[o1, 1]
-        # A leg pointing into the neighbouring edge is replaced by that edge ("foreign" leg).
-        left_nb = PRV[o1]
-        left_foreign = False
-        right_foreign = False
-        if CVX[o1] and det(llx, lly, -U[left_nb, 0], -U[left_nb, 1]) >= 0.0:
-            llx = -U[left_nb, 0]
-            lly = -U[left_nb, 1]
-            left_foreign = True
-        if CVX[o2] and det(rlx, rly, U[o2, 0], U[o2, 1]) <= 0.0:
-            rlx = U[o2, 0]
-            rly = U[o2, 1]
-            right_foreign = True
-        lcx = inv_t * (P[o1, 0] - px)
-        lcy = inv_t * (P[o1, 1] - py)
-        rcx = inv_t * (P[o2, 0] - px)
-        rcy = inv_t * (P[o2, 1] - py)
-        cvx_ = rcx - lcx
-        cvy_ = rcy - lcy
-        same = o1 == o2
-        t = 0.5 if same else ((vx - lcx) * cvx_ + (vy - lcy) * cvy_) / (cvx_ * cvx_ + cvy_ * cvy_)
-        t_left = (vx - lcx) * llx + (vy - lcy) * lly
-        t_right = (vx - rcx) * rlx + (vy - rcy) * rly
-        if (t < 0.0 and t_left < 0.0) or (same and t_left < 0.0 and t_right < 0.0):
-            # Project on the left cut-off circle.
-            wx = vx - lcx
-            wy = vy - lcy
-            wl = math.sqrt(wx * wx + wy * wy)
-            wx /= wl
-            wy /= wl
-            lines[n, 0] = lcx + r * inv_t * wx
-            lines[n, 1] = lcy + r * inv_t * wy
-            lines[n, 2] = wy
-            lines[n, 3] = -wx
-            n += 1
-            continue
-        if t > 1.0 and t_right < 0.0:
-            # Project on the right cut-off circle.
-            wx = vx - rcx
-            wy = vy - rcy
-            wl = math.sqrt(wx * wx + wy * wy)
-            wx /= wl
-            wy /= wl
-            lines[n, 0] = rcx + r * inv_t * wx
-            lines[n, 1] = rcy + r * inv_t * wy
-            lines[n, 2] = wy
-            lines[n, 3] = -wx
-            n += 1
-            continue
-        # Project on the left leg, right leg or cut-off line, whichever is closest.
-        d_cut = math.inf if (t < 0.0 or t > 1.0 or same) else (vx - lcx - t * cvx_) ** 2 + (vy - lcy - t * cvy_) ** 2
-        d_left = math.inf if t_left < 0.0 else (vx - lcx - t_left * llx) ** 2 + (vy - lcy - t_left * lly) ** 2
-        d_right = math.inf if t_right < 0.0 else (vx - rcx - t_right * rlx) ** 2 + (vy - rcy - t_right * rly) ** 2
-        if d_cut <= d_left and d_cut <= d_right:
-            dx = -U[o1, 0]
-            dy = -U[o1, 1]
-            ox = lcx
-            oy = lcy
-        elif d_left <= d_right:
-            if left_foreign:
+                if CVX[o1]:
+                    leg1 = math.sqrt(dist_sq1 - r_sq)
+                    llx = (r1x * leg1 - r1y * r) / dist_sq1
+                    lly = (r1x * r + r1y * leg1) / dist_sq1
+                else:
+                    llx = -U[o1, 0]
+                    lly = -U[o1, 1]
+                if CVX[o2]:
+                    leg2 = math.sqrt(dist_sq2 - r_sq)
+                    rlx = (r2x * leg2 + r2y * r) / dist_sq2
+                    rly = (-r2x * r + r2y * leg2) / dist_sq2
+                else:
+                    rlx = U[o1, 0]
+                    rly = U[o1, 1]
+            # A leg pointing into the neighbouring edge is replaced by that edge ("foreign" leg).
+            left_nb = PRV[o1]
+            left_foreign = False
+            right_foreign = False
+            if CVX[o1] and det(llx, lly, -U[left_nb, 0], -U[left_nb, 1]) >= 0.0:
+                llx = -U[left_nb, 0]
+                lly = -U[left_nb, 1]
+                left_foreign = True
+            if CVX[o2] and det(rlx, rly, U[o2, 0], U[o2, 1]) <= 0.0:
+                rlx = U[o2, 0]
+                rly = U[o2, 1]
+                right_foreign = True
+            lcx = inv_t * (P[o1, 0] - px)
+            lcy = inv_t * (P[o1, 1] - py)
+            rcx = inv_t * (P[o2, 0] - px)
+            rcy = inv_t * (P[o2, 1] - py)
+            cvx_ = rcx - lcx
+            cvy_ = rcy - lcy
+            same = o1 == o2
+            t = 0.5 if same else ((vx - lcx) * cvx_ + (vy - lcy) * cvy_) / (cvx_ * cvx_ + cvy_ * cvy_)
+            t_left = (vx - lcx) * llx + (vy - lcy) * lly
+            t_right = (vx - rcx) * rlx + (vy - rcy) * rly
+            if (t < 0.0 and t_left < 0.0) or (same and t_left < 0.0 and t_right < 0.0):
+                # Project on the left cut-off circle.
+                wx = vx - lcx
+                wy = vy - lcy
+                wl = math.sqrt(wx * wx + wy * wy)
+                wx /= wl
+                wy /= wl
+                lines[n, 0] = lcx + r * inv_t * wx
+                lines[n, 1] = lcy + r * inv_t * wy
+                lines[n, 2] = wy
+                lines[n, 3] = -wx
+                n += 1
                 continue
-            dx = llx
-            dy = lly
-            ox = lcx
-            oy = lcy
-        else:
-            if right_foreign:
+            if t > 1.0 and t_right < 0.0:
+                # Project on the right cut-off circle.
+                wx = vx - rcx
+                wy = vy - rcy
+                wl = math.sqrt(wx * wx + wy * wy)
+                wx /= wl
+                wy /= wl
+                lines[n, 0] = rcx + r * inv_t * wx
+                lines[n, 1] = rcy + r * inv_t * wy
+                lines[n, 2] = wy
+                lines[n, 3] = -wx
+                n += 1
                 continue
-            dx = -rlx
-            dy = -rly
-            ox = rcx
-            oy = rcy
-        lines[n, 0] = ox + r * inv_t * (-dy)
-        lines[n, 1] = oy + r * inv_t * dx
-        lines[n, 2] = dx
-        lines[n, 3] = dy
-        n += 1
+            # Project on the left leg, right leg or cut-off line, whichever is closest.
+            d_cut = (math.inf if (t < 0.0 or t > 1.0 or same)
+                     else (vx - lcx - t * cvx_) ** 2 + (vy - lcy - t * cvy_) ** 2)
+            d_left = math.inf if t_left < 0.0 else (vx - lcx - t_left * llx) ** 2 + (vy - lcy - t_left * lly) ** 2
+            d_right = math.inf if t_right < 0.0 else (vx - rcx - t_right * rlx) ** 2 + (vy - rcy - t_right * rly) ** 2
+            if d_cut <= d_left and d_cut <= d_right:
+                dx = -U[o1, 0]
+                dy = -U[o1, 1]
+                ox = lcx
+                oy = lcy
+            elif d_left <= d_right:
+                if left_foreign:
+                    redo |= _delegate(left_nb, n_nb, cand_d, cand_e)
+                    continue
+                dx = llx
+                dy = lly
+                ox = lcx
+                oy = lcy
+            else:
+                if right_foreign:
+                    redo |= _delegate(o2, n_nb, cand_d, cand_e)
+                    continue
+                dx = -rlx
+                dy = -rly
+                ox = rcx
+                oy = rcy
+            lines[n, 0] = ox + r * inv_t * (-dy)
+            lines[n, 1] = oy + r * inv_t * dx
+            lines[n, 2] = dx
+            lines[n, 3] = dy
+            n += 1
     return n
 
 
