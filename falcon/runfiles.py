@@ -40,7 +40,7 @@ from falcon.sim.metrics import METRICS as EPISODE_METRICS
 
 __all__ = ["METRICS_FILE", "SUMMARY_FILE", "EPISODES_FILE", "TRAJECTORIES_FILE", "EPISODE_METRICS", "TABLE_COLUMNS",
            "TABLE_METRICS", "dumps", "number", "write_json", "read_json", "write_episodes", "read_episodes",
-           "read_eval_summary", "metrics_line", "read_metrics", "truncate_metrics", "write_trajectories",
+           "read_eval_summary", "metrics_line", "read_metrics", "training_seconds", "truncate_metrics", "write_trajectories",
            "read_trajectories"]
 
 METRICS_FILE = "metrics.jsonl"  # training: one row per logged update
@@ -149,6 +149,23 @@ def read_metrics(path: str | os.PathLike) -> list[dict]:
             except json.JSONDecodeError:
                 break
     return rows
+
+
+def training_seconds(rows: list[dict]) -> list[float]:
+    """The training time up to each ``metrics.jsonl`` row: the running sum of each update's ``frames / fps/total``.
+
+    It is the run's own time over all its segments (a resumed run's rows continue its first
+    segment's), without start-up, validation or the time a run lay interrupted.
+    """
+    out, total, previous = [], 0.0, 0
+    for row in rows:
+        frames = int(row["frames"])
+        fps = row.get("fps/total")
+        if fps:
+            total += (frames - previous) / float(fps)
+        previous = frames
+        out.append(total)
+    return out
 
 
 def truncate_metrics(path: str | os.PathLike, last_update: int) -> None:

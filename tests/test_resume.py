@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from falcon.runfiles import read_metrics
+from falcon.runfiles import read_json, read_metrics, training_seconds
 from falcon.trainer.ppo_loop import PPOTrainer
 from resume_worker import UPDATES, config, env_factory
 
@@ -48,3 +48,8 @@ def test_killed_and_resumed_run_matches_an_uninterrupted_one(tmp_path, env):
     for got, want in zip(rows, reference, strict=True):
         assert _deterministic(got) == _deterministic(want), f"update {got['update']} differs"
     assert "train/loss_aux_count" in rows[-1]
+    # The summary's training time counts both segments' updates; wall_seconds only the resumed process's.
+    summary = read_json(killed_dir / "summary.json")
+    first_segment = training_seconds(rows[:KILL_AT - 1])[-1]
+    assert summary["training_seconds"] == pytest.approx(training_seconds(rows)[-1])
+    assert summary["training_seconds"] > first_segment > 0

@@ -17,7 +17,7 @@ from falcon.evaluation.summary import format_summary, summarize
 from falcon.reporting.ablation import load_run
 from falcon.reporting.table import load_run_scores
 from falcon.runfiles import (EPISODE_METRICS, SUMMARY_FILE, dumps, number, read_eval_summary, read_json,
-                             read_metrics, truncate_metrics)
+                             read_metrics, training_seconds, truncate_metrics)
 from falcon.trainer.loggers import RunLogger
 
 PACKAGE = Path(__file__).resolve().parents[1] / "falcon"
@@ -132,3 +132,11 @@ def test_module_examples_run():
     for module in (falcon.runfiles, falcon.evaluation.summary):
         result = doctest.testmod(module)
         assert result.attempted > 0 and result.failed == 0, module.__name__
+
+
+def test_training_seconds_sums_each_updates_frames_over_its_rate():
+    rows = [{"update": 1, "frames": 100, "fps/total": 50.0}, {"update": 2, "frames": 300, "fps/total": 100.0},
+            {"update": 3, "frames": 400}, {"update": 4, "frames": 600, "fps/total": 0.0},
+            {"update": 5, "frames": 700, "fps/total": 10.0}]
+    assert training_seconds(rows) == pytest.approx([2.0, 4.0, 4.0, 4.0, 14.0])  # a row without a rate adds nothing
+    assert training_seconds([]) == []

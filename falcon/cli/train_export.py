@@ -169,7 +169,8 @@ def export_run(cfg: TrainConfig, run_dir: str | Path, summary: dict, overrides: 
                 "commit": commit_of(Path(__file__).resolve().parent), "machine": machine(),
                 "date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC"),
                 "frames": summary.get("frames"), "updates": summary.get("updates"),
-                "wall_seconds": summary.get("wall_seconds"), "started_from": summary.get("started_from"),
+                "wall_seconds": summary.get("wall_seconds"), "training_seconds": summary.get("training_seconds"),
+                "started_from": summary.get("started_from"),
                 "overrides": list(overrides or []), "policy_copied": policy_copied,
                 "export": dataclasses.asdict(e),
             }

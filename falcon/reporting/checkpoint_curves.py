@@ -22,7 +22,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 from falcon.atomic import write_bytes as atomic_write_bytes  # noqa: E402
 from falcon.checkpoints import POLICY_FILE  # noqa: E402
 from falcon.errors import FalconInputError  # noqa: E402
-from falcon.runfiles import read_metrics  # noqa: E402
+from falcon.runfiles import read_metrics, training_seconds  # noqa: E402
 
 
 @dataclass(frozen=True)
@@ -41,15 +41,9 @@ def run_checkpoints(run_dir: str | Path) -> list[SavedPolicy]:
     metrics = run_dir / "metrics.jsonl"
     if not metrics.is_file():
         raise FalconInputError("no metrics.jsonl: not a training run folder", path=run_dir)
-    frames_at, wall_at, wall = {}, {}, 0.0
-    previous = 0
-    for row in read_metrics(metrics):
-        frames = int(row["frames"])
-        fps = row.get("fps/total")
-        if fps:
-            wall += (frames - previous) / float(fps)
-        previous = frames
-        frames_at[int(row["update"])], wall_at[int(row["update"])] = frames, wall
+    rows = read_metrics(metrics)
+    frames_at = {int(row["update"]): int(row["frames"]) for row in rows}
+    wall_at = {int(row["update"]): seconds for row, seconds in zip(rows, training_seconds(rows))}
     out = []
     for path in sorted((run_dir / "checkpoints").glob("policy_*.pt")):
         match = POLICY_FILE.match(path.name)

@@ -19,7 +19,7 @@ from tensordict import TensorDictBase
 from torchrl.envs import EnvBase
 
 from falcon import keys
-from falcon.runfiles import TABLE_METRICS, read_metrics
+from falcon.runfiles import TABLE_METRICS, read_metrics, training_seconds
 from falcon.trainer.checkpoint import start_checkpoint
 
 log = logging.getLogger(__name__)
@@ -133,7 +133,8 @@ def final_summary(trainer, *, wall_seconds: float, frames_this_run: int) -> dict
         "frames": trainer.frames,
         "episodes": trainer.episodes,
         "started_from": trainer.started_from,
-        "wall_seconds": wall_seconds,
+        "wall_seconds": wall_seconds,  # this process's training, from its start or resume to its end
+        "training_seconds": training_seconds(history)[-1] if history else 0.0,  # all segments' updates
         "fps": frames_this_run / wall_seconds if wall_seconds > 0 else 0.0,
         "train_last10pct": train_metrics,
         "validation": validate(trainer),
