@@ -45,6 +45,8 @@ BASE = ["experiment=ablation/falcon", f"env.num_envs={NUM_ENVS}", "trainer.valid
 CASES = (
     ("tiny 64², whole machine", ["model=tiny", "env.resolution=64", "trainer.policy_lag=1",
                                  "trainer.reuse_freed_memory=true"], None, 1100.0, 4),
+    ("tiny 64², whole machine, no overlap", ["model=tiny", "env.resolution=64", "trainer.policy_lag=0",
+                                             "trainer.reuse_freed_memory=true"], None, None, 4),  # policy_lag off
     ("tiny 64², one core", ["model=tiny", "env.resolution=64", "trainer.num_threads=1", "env.renderer_threads=1",
                             "trainer.reuse_freed_memory=true"], 1, 600.0, 4),
     ("falcon_mini 64²", ["model=falcon_mini", "env.resolution=64", "model.precision=bf16", "trainer.policy_lag=1",
@@ -90,14 +92,19 @@ def _env_only(cfg, steps: int) -> float:
     return statistics.median(rates)
 
 
-def _resets(cfg) -> dict:
-    """Simulator construction (episode preparation) and one-sub-env resets, first draw and repeat draw."""
+def _resets(cfg, cache_mib: float | None = None) -> dict:
+    """Simulator construction (episode preparation) and one-sub-env resets, first draw and repeat draw.
+
+    ``cache_mib`` overrides ``env.episode_cache_mib`` (0: the goal fields are computed when an episode is drawn).
+    """
     import numpy as np
 
     from falcon.envs.make_env import make_world
     from falcon.sim.simulator import SocialNavSimulator
 
     env_cfg = dataclasses.replace(cfg.env, episode_order="sequential")  # the first pass meets every episode once
+    if cache_mib is not None:
+        env_cfg = dataclasses.replace(env_cfg, episode_cache_mib=cache_mib)
     world = make_world(env_cfg)
     t0 = time.perf_counter()
     sim = SocialNavSimulator(world, env_cfg, seed=0)
@@ -156,6 +163,7 @@ def run_case(index: int, quick: bool) -> dict:
     out = {"label": label, "env_only_fps": _env_only(cfg, 16 if quick else 128)}
     if index == 0:
         out["resets"] = _resets(cfg)
+        out["resets_off"] = _resets(cfg, cache_mib=0.0)  # env.episode_cache_mib's on/off row, same process
     for trained in (False, True):
         out["trained" if trained else "fresh"] = _train(cfg, updates, trained)
     return out
@@ -207,6 +215,14 @@ def run(quick: bool) -> str:
         f"{resets['reset_first_ms']:.2f} ms (median; p99 {resets['reset_first_p99_ms']:.2f}) on an episode's first "
         f"draw and {resets['reset_again_ms']:.2f} ms (p99 {resets['reset_again_p99_ms']:.2f}) on later draws, its first "
         "frame rendered included. Target: ≤ 2 ms, first draw or not.",
+        "",
+        table(["episode preparation", "config key (off)", "simulator construction, s", "reset, first draw, ms (p99)",
+               "reset, later draws, ms (p99)"],
+              [[label, "`env.episode_cache_mib=0`", f"{r['build_s']:.1f}",
+                f"{r['reset_first_ms']:.2f} ({r['reset_first_p99_ms']:.2f})",
+                f"{r['reset_again_ms']:.2f} ({r['reset_again_p99_ms']:.2f})"]
+               for label, r in (("on: every goal field computed at construction", resets),
+                                ("off: fields computed when drawn (an LRU of B + 1)", results[0]["resets_off"]))]),
         "",
         heads_cost.section(quick),
         "",

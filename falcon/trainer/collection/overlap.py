@@ -17,10 +17,11 @@ Where the collection runs: the worker backends (``multiprocess``, ``ray``)
 as they are, a trainer thread only waiting on their ``next()``;
 ``collector.backend=local`` as one torchrl worker process
 (:class:`~falcon.trainer.collection.multiprocess.MultiprocessCollection`, one
-``MultiSyncCollector`` worker with its own env and policy copy): on 2 cores
-it measured ~1,300 frames/s against ~1,180 for the env and policy stepped in
-a trainer thread (the tiny Falcon config at 64², B = 16, T = 128; the thread
-also shares the GIL and the torch RNG with the update). With
+``MultiSyncCollector`` worker with its own env and policy copy; a trainer
+thread would share the GIL and the torch RNG with the update). What the
+overlap gains: BENCHMARKS.md "Training throughput", the rows "tiny 64², whole
+machine" (``policy_lag=1``) against "tiny 64², whole machine, no overlap"
+(``policy_lag=0``), measured in one run. With
 ``trainer.num_threads`` null the learner takes half the cores
 (:func:`learner_threads`) and that process's renderer the rest.
 
