@@ -4,6 +4,10 @@
   subtree bounding boxes to skip out-of-range subtrees) and the obstacle lines:
   collisions with a vertex or an edge, oblique views, convex / non-convex
   vertices, already-covered edges, legs and foreign legs (horizon ``tho``).
+  One deviation from RVO2: an edge that leaves its line to a neighbour (its
+  nearest boundary is a foreign leg) keeps that neighbour from being skipped
+  as already covered (:func:`_delegate`); RVO2 skips both and lets agents into
+  obstacles its k-d tree cut (tests/test_orca_obstacles.py).
 - :func:`agent_lines`: the ``max_neighbors`` nearest active agents within
   ``neighbor_dist`` (:mod:`falcon.sim.crowd.orca_neighbors`) and their
   reciprocal lines (horizon ``th``; overlapping pairs use the cut-off circle of
