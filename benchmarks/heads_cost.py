@@ -77,6 +77,7 @@ def rollout_data(shape: tuple[int, int], p_start: float, g: torch.Generator, hid
         keys.ACTION_LOG_PROB: torch.full((b, t), -1.386) + 0.1 * torch.randn(b, t, generator=g),
         "advantage": torch.randn(b, t, 1, generator=g),
         "value_target": torch.randn(b, t, 1, generator=g),
+        keys.STATE_VALUE: torch.randn(b, t, 1, generator=g),  # the collection-time value, for the clipped value loss
         keys.HUMAN_COUNT: humans[..., None],
         keys.HUMAN_MASK: mask,
         keys.HUMAN_POS: pos,
@@ -99,7 +100,7 @@ class Update:
         self.loss = SocialNavLoss(net.trunk, net.actor_head_probabilistic, net.critic_head, aux=aux,
                                   beta_main=t.beta_main, beta_aux=AuxConfig.beta_aux, clip_epsilon=t.clip_epsilon,
                                   critic_coeff=t.critic_coeff, entropy_coeff=t.entropy_coeff,
-                                  normalize_advantage=t.normalize_advantage)
+                                  normalize_advantage=t.normalize_advantage, value_loss=t.value_loss)
         self.params = list(net.network.parameters()) + (list(heads.parameters()) if with_heads else [])
         self.optimizer = torch.optim.Adam(self.params, lr=t.lr, eps=t.adam_eps, fused=True)
 

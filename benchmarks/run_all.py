@@ -42,12 +42,16 @@ def main(argv: list[str] | None = None) -> int:
         text = module.run(quick=args.quick).strip()
         stamp = f"_{datetime.date.today().isoformat()}, {machine_info()}{', quick' if args.quick else ''}._"
         sections[name] = f"{text}\n\n{stamp}\n"
+        _write(out, sections)  # after each benchmark: one that fails later keeps the ones before it
+        print(f"[benchmarks] wrote {name} to {out}", file=sys.stderr, flush=True)
+    return 0
+
+
+def _write(out: Path, sections: dict[str, str]) -> None:
     body = "# Benchmarks\n\nWritten by `python -m benchmarks.run_all`; each section names its date and machine. Timings are medians; each compares against a baseline measured in the same run.\n\n"
     # kept sections are stripped, so re-running one benchmark does not pile up blank lines between the others
     body += "\n".join(f"<!-- bench:{n} -->\n{sections[n].strip()}\n" for n in sorted(sections))
     write_text(out, body)
-    print(f"[benchmarks] wrote {out}", file=sys.stderr)
-    return 0
 
 
 def _existing_sections(path: Path) -> dict[str, str]:
