@@ -39,7 +39,9 @@ from benchmarks.common import table
 
 NUM_ENVS = 16
 TRAINED_STOP_BIAS = -5.0  # added to the STOP logit's bias: P(STOP) ~ 0.3 % a step, episodes of a navigating length
-BASE = ["experiment=ablation/falcon", f"env.num_envs={NUM_ENVS}", "trainer.validation.episodes=0",
+#: init_from=null: the "fresh" policy is a random one (the ablation's default, the shipped start of the model, is a
+#: trained policy, whose ~50-step episodes would hide the resets of a fresh one)
+BASE = ["experiment=ablation/falcon", "init_from=null", f"env.num_envs={NUM_ENVS}", "trainer.validation.episodes=0",
         "logger.progress_bar=false", "trainer.checkpoint_every=100000"]
 #: (label, overrides, CPUs the process may use (None: all), target frames/s, timed updates per policy)
 CASES = (

@@ -6,7 +6,7 @@ humans' legs (start -> goal 1 -> goal 2, ~1 ms each) are the same every time
 the episode is drawn. :class:`EpisodeCache` prepares them for every episode of
 the world when the simulator is built (one progress bar), so a reset only
 points a sub-environment at its episode's field and copies the paths
-(BENCHMARKS.md, "Episode resets").
+(BENCHMARKS.md "Training throughput": its episode-preparation table, on against off in one run).
 
 The fields live in the rows of one pool (``np.empty``: only the cells written
 take memory) so that a step reads all B distances with one fancy index. When
