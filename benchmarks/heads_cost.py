@@ -39,11 +39,11 @@ from benchmarks.common import table
 from falcon import keys
 from falcon.auxiliary.config import AuxConfig
 from falcon.auxiliary.registry import HeadSizes, build_aux_heads, build_aux_loss
-from falcon.losses.socialnav_ppo import SocialNavLoss
 from falcon.modules.actor_critic import build_policy
 from falcon.modules.aux_heads import SPM_HEADS
 from falcon.modules.recurrent_core import RECURRENT_STATE_C, RECURRENT_STATE_H
 from falcon.modules.sequence_head import set_head_speed_paths
+from falcon.trainer.build import build_loss
 from falcon.trainer.config import TrainerConfig
 
 VARIANT, SIZE = "tiny", 64
@@ -97,10 +97,7 @@ class Update:
         if with_heads:
             sizes = HeadSizes(net.variant.hidden_size, M, H, AuxConfig.hidden_size, AuxConfig.num_heads)
             aux = {name: (heads[name], build_aux_loss(name, sizes)) for name in SPM_HEADS}
-        self.loss = SocialNavLoss(net.trunk, net.actor_head_probabilistic, net.critic_head, aux=aux,
-                                  beta_main=t.beta_main, beta_aux=AuxConfig.beta_aux, clip_epsilon=t.clip_epsilon,
-                                  critic_coeff=t.critic_coeff, entropy_coeff=t.entropy_coeff,
-                                  normalize_advantage=t.normalize_advantage, value_loss=t.value_loss)
+        self.loss = build_loss(net, aux, t, AuxConfig.beta_aux)  # the trainer's objective
         self.params = list(net.network.parameters()) + (list(heads.parameters()) if with_heads else [])
         self.optimizer = torch.optim.Adam(self.params, lr=t.lr, eps=t.adam_eps, fused=True)
 

@@ -11,7 +11,7 @@ from falcon.modules.actor_critic import build_policy
 from falcon.modules.aux_heads import SPM_HEADS
 
 
-def test_the_update_with_and_without_heads_runs_on_the_benchmark_batch_and_moves_every_part():
+def test_the_update_with_and_without_heads_runs_on_the_benchmark_batch_and_moves_most_weights():
     torch.manual_seed(0)
     net = build_policy(_obs_spec(SIZE), Categorical(4), VARIANT)
     heads = build_aux_heads(SPM_HEADS, net.variant.hidden_size, max_humans=M, horizon=H,

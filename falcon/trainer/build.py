@@ -104,9 +104,18 @@ def build_aux(cfg: TrainConfig, env: EnvBase, latent_size: int) -> tuple[nn.Modu
     return heads, aux
 
 
+def build_loss(net, aux: dict, t, beta_aux: float):
+    """The training objective over ``net`` and the ``aux`` (head, loss) pairs, with ``t``'s (``trainer``) PPO settings."""
+    from falcon.losses.socialnav_ppo import SocialNavLoss
+
+    return SocialNavLoss(net.trunk, net.actor_head_probabilistic, net.critic_head, aux=aux, beta_main=t.beta_main,
+                         beta_aux=beta_aux, clip_epsilon=t.clip_epsilon, critic_coeff=t.critic_coeff,
+                         entropy_coeff=t.entropy_coeff, normalize_advantage=t.normalize_advantage,
+                         value_loss=t.value_loss)
+
+
 def build_training(cfg: TrainConfig, env_factory: EnvFactory | None = None) -> TrainingParts:
     """Builds env, networks, aux heads, loss and optimizer (the config is assumed validated)."""
-    from falcon.losses.socialnav_ppo import SocialNavLoss
     from falcon.modules.actor_critic import build_policy
     from falcon.modules.sequence_head import set_head_speed_paths
     from falcon.modules.visual_encoder import set_encoder_precision, set_encoder_speed_paths
@@ -124,10 +133,7 @@ def build_training(cfg: TrainConfig, env_factory: EnvFactory | None = None) -> T
     set_head_speed_paths(aux_heads, packed_episodes=cfg.aux.packed_episodes, group_by_length=cfg.aux.group_by_length,
                          fused_attention=cfg.aux.fused_attention)
     t = cfg.trainer
-    loss = SocialNavLoss(net.trunk, net.actor_head_probabilistic, net.critic_head, aux=aux, beta_main=t.beta_main,
-                         beta_aux=cfg.aux.beta_aux, clip_epsilon=t.clip_epsilon, critic_coeff=t.critic_coeff,
-                         entropy_coeff=t.entropy_coeff, normalize_advantage=t.normalize_advantage,
-                         value_loss=t.value_loss)
+    loss = build_loss(net, aux, t, cfg.aux.beta_aux)
     collect_policy = TensorDictSequential(net.trunk, net.critic_head, net.actor_head_probabilistic)
     parts = TrainingParts(env=env, net=net, collect_policy=collect_policy, aux_heads=aux_heads, loss=loss,
                           optimizer=None)  # type: ignore[arg-type]
