@@ -19,9 +19,17 @@ import logging
 import sys
 from pathlib import Path
 
+import yaml
+
 from falcon.cli.eval import parse_overrides, run
 from falcon.reporting.checkpoint_curves import run_checkpoints, write_curves
 from falcon.runfiles import SUMMARY_FILE
+
+
+def run_shape(run_dir: str | Path) -> str:
+    """``tiny, 64x64``: the policy variant and depth resolution a run folder trained (its Hydra config)."""
+    cfg = yaml.safe_load((Path(run_dir) / ".hydra" / "config.yaml").read_text())
+    return f"{cfg['model']['variant']}, {cfg['env']['resolution']}x{cfg['env']['resolution']}"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -37,10 +45,11 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="%(message)s")
     out = Path(args.out)
-    series = {}
+    series, shapes = {}, []
     for spec in args.run:
         label, _, run_dir = spec.partition("=")
         saved = run_checkpoints(run_dir)
+        shapes.append(run_shape(run_dir))
         if args.minutes is not None:
             saved = [s for s in saved if s.wall_seconds <= 60 * args.minutes]
         chosen = [s for k, s in enumerate(saved) if k % args.every == 0 or k == len(saved) - 1]
@@ -57,7 +66,7 @@ def main(argv: list[str] | None = None) -> int:
                   f"success {points[-1][1]['success']:.3f}, spl {points[-1][1]['spl']:.3f}", flush=True)
         series[label] = points
     png = Path(args.png) if args.png else out / "start_curves.png"
-    title = (f"PointNav starts (tiny, 64x64): social-proc-home/val human-free, first {args.episodes} episodes, "
+    title = (f"PointNav starts ({'; '.join(dict.fromkeys(shapes))}): social-proc-home/val human-free, first {args.episodes} episodes, "
              f"{args.actions} actions")
     write_curves(png, series, title)
     print(f"wrote {png}")
