@@ -73,9 +73,12 @@ def plot_curves(series: dict[str, list[tuple[SavedPolicy, dict]]], title: str) -
     for ax in axes.flat:
         ax.grid(alpha=0.3)
         ax.set_ylim(0, 100)
-    axes[0, 0].legend(loc="lower right", fontsize=8)
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    rows = -(-len(labels) // 2)  # the legend below the panels, two runs a row: it hides no curve
+    fig.set_size_inches(10, 7 + 0.25 * rows)
+    fig.legend(handles, labels, loc="lower center", ncol=2, fontsize=8, frameon=False)
     fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, (0.25 * rows + 0.15) / (7 + 0.25 * rows), 1, 1))
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110)
     plt.close(fig)
