@@ -19,17 +19,16 @@ import logging
 import sys
 from pathlib import Path
 
-import yaml
-
 from falcon.cli.eval import parse_overrides, run
 from falcon.reporting.checkpoint_curves import run_checkpoints, write_curves
+from falcon.reporting.labels import saved_config
 from falcon.runfiles import SUMMARY_FILE
 
 
-def run_shape(run_dir: str | Path) -> str:
-    """``tiny, 64x64``: the policy variant and depth resolution a run folder trained (its Hydra config)."""
-    cfg = yaml.safe_load((Path(run_dir) / ".hydra" / "config.yaml").read_text())
-    return f"{cfg['model']['variant']}, {cfg['env']['resolution']}x{cfg['env']['resolution']}"
+def run_shape(run_dir: str | Path) -> str | None:
+    """``tiny, 64x64``: the policy variant and depth resolution a run folder trained (None without its saved config)."""
+    cfg = saved_config(run_dir)
+    return None if cfg is None else f"{cfg['model']['variant']}, {cfg['env']['resolution']}x{cfg['env']['resolution']}"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -66,7 +65,8 @@ def main(argv: list[str] | None = None) -> int:
                   f"success {points[-1][1]['success']:.3f}, spl {points[-1][1]['spl']:.3f}", flush=True)
         series[label] = points
     png = Path(args.png) if args.png else out / "start_curves.png"
-    title = (f"PointNav starts ({'; '.join(dict.fromkeys(shapes))}): social-proc-home/val human-free, first {args.episodes} episodes, "
+    shown = "; ".join(dict.fromkeys(shape for shape in shapes if shape))
+    title = (f"PointNav starts ({shown}): social-proc-home/val human-free, first {args.episodes} episodes, "
              f"{args.actions} actions")
     write_curves(png, series, title)
     print(f"wrote {png}")

@@ -58,7 +58,7 @@ def plot_curves(series: dict[str, list[tuple[SavedPolicy, dict]]], title: str) -
 
     ``series`` maps a run's label to its (saved policy, ``falcon-eval`` metrics means) pairs.
     """
-    fig, axes = plt.subplots(2, 2, figsize=(10, 7), sharey=True)
+    fig, axes = plt.subplots(2, 2, figsize=(10, 7.5), sharey=True, layout="constrained")
     for label, points in series.items():
         points = sorted(points, key=lambda p: p[0].frames)
         frames = [p.frames / 1e6 for p, _ in points]
@@ -73,12 +73,9 @@ def plot_curves(series: dict[str, list[tuple[SavedPolicy, dict]]], title: str) -
     for ax in axes.flat:
         ax.grid(alpha=0.3)
         ax.set_ylim(0, 100)
-    handles, labels = axes[0, 0].get_legend_handles_labels()
-    rows = -(-len(labels) // 2)  # the legend below the panels, two runs a row: it hides no curve
-    fig.set_size_inches(10, 7 + 0.25 * rows)
-    fig.legend(handles, labels, loc="lower center", ncol=2, fontsize=8, frameon=False)
+    fig.legend(*axes[0, 0].get_legend_handles_labels(), loc="outside lower center", ncol=2, fontsize=8,
+               frameon=False)  # below the panels: it hides no curve
     fig.suptitle(title, fontsize=10)
-    fig.tight_layout(rect=(0, (0.25 * rows + 0.15) / (7 + 0.25 * rows), 1, 1))
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110)
     plt.close(fig)
