@@ -43,7 +43,7 @@ from falcon.trainer.collection import make_collection
 from falcon.trainer.config import TrainConfig
 from falcon.trainer.episode_stats import batch_statistics
 from falcon.trainer.imitation_config import beta_at
-from falcon.trainer.imitation_policy import EXPERT_ACTED, DAggerPolicy
+from falcon.trainer.imitation_policy import EXPERT_ACTED, EXPERT_SECONDS, LEARNER_SECONDS, DAggerPolicy
 from falcon.trainer.ppo_loop import PPOTrainer
 
 __all__ = ["DAggerTrainer", "dagger_statistics", "train"]
@@ -77,37 +77,38 @@ class DAggerTrainer(PPOTrainer):
         self.parts.collect_policy = self.behaviour
         self.collection = make_collection(cfg, self.parts, env_factory)
 
+    def _before_collection(self, frames: int) -> None:
+        """β of the batch collected after ``frames`` frames, into the behaviour policy (and, lagged, its worker copy).
+
+        Before a segment starts too: its collector runs the policy once at
+        construction, whose coins must not depend on the β of the update
+        before (which a resumed run never set).
+        """
+        self.behaviour.beta = beta_at(self.cfg.imitation, frames, self.cfg.trainer.total_frames)
+        self.collection.policy_changed()  # (policy_lag=1: the buffer reaches the copy with the weights; local: nothing)
+
     def train_step(self) -> dict[str, float]:
         """One update (β, collect, callbacks, cross-entropy epochs); returns its scalars."""
-        t = self.cfg.trainer
-        # β first: a new segment's collector runs the policy once at construction (its coins must not depend
-        # on the β of the update before, which a resumed run never set)
-        beta = beta_at(self.cfg.imitation, self.frames, t.total_frames)
-        self.behaviour.beta = beta
-        if self._segment_update is None or (self.update % t.checkpoint_every == 0
-                                            and self._segment_update != self.update):
-            self._start_segment()
-        self.behaviour.take_seconds()  # (not a collection step)
-        t0 = time.perf_counter()
-        batch = self.collection.next_batch()
+        batch, timing = self._take_batch()
         frames = batch.numel()
-        t_collect = time.perf_counter() - t0
-        t_learner, t_expert = self.behaviour.take_seconds()
-        info = {"update": self.update, "frames": self.frames + frames, "run_dir": self.run_dir, "trainer": self}
-        for callback in self.callbacks:
-            callback(batch, info)
-        scalars = dagger_statistics(batch, beta)
+        t_learner, t_expert = (float(batch.get(key).sum()) for key in (LEARNER_SECONDS, EXPERT_SECONDS))
+        scalars = dagger_statistics(batch, beta_at(self.cfg.imitation, self.frames, self.cfg.trainer.total_frames))
         t1 = time.perf_counter()
         scalars.update(self.ppo_update(batch))  # the loss is the imitation loss: epochs over sequence minibatches
         t_update = time.perf_counter() - t1
+        t2 = time.perf_counter()
+        self.collection.sync_weights()  # (policy_lag=1: the new weights reach the copy before its next collection)
+        t_sync = time.perf_counter() - t2 + timing["prefetch"]
         scalars.update(batch_statistics(batch))
         del batch  # (its memory is free before the cap looks at RSS)
         self._count_update(scalars, frames)
-        total = time.perf_counter() - t0
+        total = time.perf_counter() - timing["t0"]
+        t_collect = timing["collect"]
         scalars.update({
             "time/env_s": t_collect - t_learner - t_expert, "time/policy_forward_s": t_learner,
-            "time/expert_s": t_expert, "time/update_s": t_update, "fps/total": frames / total,
-            "fps/collect": frames / t_collect, "episode/total": float(self.episodes),
+            "time/expert_s": t_expert, "time/update_s": t_update, "time/weight_sync_s": t_sync,
+            "time/collect_wait_s": timing["wait"], "fps/total": frames / total, "fps/collect": frames / t_collect,
+            "train/policy_lag": float(timing["lag"]), "episode/total": float(self.episodes),
         })
         return scalars
 

@@ -60,11 +60,10 @@ def validate_imitation(cfg) -> None:
     i = cfg.imitation
     for key in ("beta_start", "beta_end", "beta_decay_share"):
         _share(f"imitation.{key}", getattr(i, key))
-    # the expert reads the trainer's own env (maps, privileged state) and its β is set on the policy between batches
+    # the expert is built on the trainer's own env (its maps) and steps beside the learner: in this process, or
+    # with policy_lag=1 in the one collection process (falcon/trainer/imitation_policy.py)
     if cfg.collector.backend != "local":
         raise _bad("collector.backend", cfg.collector.backend, "local with algorithm=dagger (the A* expert steps "
-                   "beside the learner in this process)")
-    if cfg.trainer.policy_lag != 0:
-        raise _bad("trainer.policy_lag", cfg.trainer.policy_lag, "0 with algorithm=dagger")
+                   "beside the learner, in this process or with trainer.policy_lag=1 in one collection process)")
     if list(cfg.aux.heads):
         raise _bad("aux.heads", list(cfg.aux.heads), "[] with algorithm=dagger (the loss is the expert's actions only)")

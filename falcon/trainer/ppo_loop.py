@@ -268,8 +268,24 @@ class PPOTrainer:
         return (self.overlapped and (self.update + 1) % t.checkpoint_every != 0
                 and self.frames + frames < t.total_frames and not self._stop_requested)
 
-    def train_step(self) -> dict[str, float]:
-        """One update (collect, callbacks, GAE, PPO epochs); returns its scalars."""
+    def _before_collection(self, frames: int) -> None:
+        """Called before the collection of the batch that starts after ``frames`` frames (here: nothing).
+
+        A subclass sets the behaviour policy's state there (DAgger's β); with
+        ``policy_lag=1`` it is called before the prefetch, while the learner
+        still holds the weights before the update.
+        """
+
+    def _take_batch(self) -> tuple[TensorDictBase, dict]:
+        """Batch k, with ``policy_lag=1`` the collection of batch k+1 started, and the per-batch callbacks run.
+
+        Returns the batch and its timing: ``t0`` (when the step began),
+        ``wait``, ``collect`` (its collection, in the background if
+        prefetched), ``prefetch`` (starting the next one), ``lag``.
+        """
+        in_flight = self.overlapped and self.collection.in_flight
+        if not in_flight:
+            self._before_collection(self.frames)
         if self._segment_update is None or (self.update % self.cfg.trainer.checkpoint_every == 0
                                             and self._segment_update != self.update):
             self._start_segment()
@@ -282,12 +298,20 @@ class PPOTrainer:
             lag, t_collect = self.collection.batch_lag, self.collection.batch_seconds
             t1 = time.perf_counter()
             if self._prefetches(frames):
+                self._before_collection(self.frames + frames)
                 self.collection.prefetch()  # batch k+1, collected by these weights (before update k) meanwhile
             t_prefetch = time.perf_counter() - t1  # (the weights go to the collection's copy first)
-        t_policy = self.policy_clock.take()
         info = {"update": self.update, "frames": self.frames + frames, "run_dir": self.run_dir, "trainer": self}
         for callback in self.callbacks:
             callback(batch, info)
+        return batch, {"t0": t0, "wait": t_wait, "collect": t_collect, "prefetch": t_prefetch, "lag": lag}
+
+    def train_step(self) -> dict[str, float]:
+        """One update (collect, callbacks, GAE, PPO epochs); returns its scalars."""
+        batch, timing = self._take_batch()
+        t0, t_wait, t_collect, t_prefetch, lag = (timing[k] for k in ("t0", "wait", "collect", "prefetch", "lag"))
+        frames = batch.numel()
+        t_policy = self.policy_clock.take()
         t1 = time.perf_counter()
         compute_gae(batch, self.net.value, self.cfg.trainer.gamma, self.cfg.trainer.gae_lambda)
         t_gae = time.perf_counter() - t1

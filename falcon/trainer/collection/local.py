@@ -50,6 +50,9 @@ class LocalCollection:
     def sync_weights(self) -> None:
         """Nothing to send: the collector steps the learner's own modules."""
 
+    def policy_changed(self) -> None:
+        """Nothing to send: the collector steps the learner's own modules (a state change is seen at once)."""
+
     def close(self) -> None:
         """Shuts the collector down (the env stays open for the next segment)."""
         if self.collector is not None:

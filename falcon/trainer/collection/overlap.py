@@ -79,6 +79,11 @@ class OverlappedCollection:
         """The torchrl collector of the backend (None when stopped)."""
         return self.inner.collector
 
+    @property
+    def in_flight(self) -> bool:
+        """Whether a batch is being collected ahead (:meth:`prefetch`) and not yet taken."""
+        return self._pending is not None
+
     def _refresh(self) -> None:
         """The learner's weights into the behaviour copy and on to the workers' copies (nothing in flight)."""
         if self._behaviour_version == self.learner_version:
@@ -125,6 +130,10 @@ class OverlappedCollection:
     def sync_weights(self) -> None:
         """Counts a learner update; its weights reach the behaviour copy before the next collection starts."""
         self.learner_version += 1
+
+    def policy_changed(self) -> None:
+        """The learner's policy state changed without an update (DAgger's β): the copy gets it before the next collection."""
+        self._behaviour_version = None
 
     def _drain(self) -> None:
         """Waits for the batch in flight, if any, and drops it (its error too: the collection is being stopped)."""
