@@ -59,11 +59,14 @@ class _Sampler:
 
 def child(seconds: float, slack: float | None, reuse: bool) -> dict:
     """One run in this process; returns its samples and counters."""
-    from benchmarks.bench_training import _train_cfg
+    from benchmarks.bench_training import BASE
+    from benchmarks.common import compose_train_config
     from falcon.trainer.memory_cap import rss_mib
     from falcon.trainer.ppo_loop import PPOTrainer
 
-    cfg = _train_cfg("tiny", 64, rollout=32, updates=10**6)
+    # the training benchmark's Falcon config (three SPM heads), tiny at 64², one torch thread
+    cfg = compose_train_config(BASE + ["model=tiny", "env.resolution=64", "trainer.num_threads=1",
+                                       "trainer.rollout_length=32", f"trainer.total_frames={10**9}"])
     cfg.trainer.reuse_freed_memory = reuse
     cfg.trainer.checkpoint_every = 5  # many collector restarts and checkpoint writes
     cfg.trainer.free_memory_slack_mib = slack

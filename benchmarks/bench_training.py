@@ -23,19 +23,15 @@ every episode's goal field and humans' paths (``falcon/sim/episode_cache.py``).
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
-import json
 import os
 import statistics
-import subprocess
 import sys
 import tempfile
 import time
-from pathlib import Path
 
 from benchmarks import heads_cost
-from benchmarks.common import table
+from benchmarks.common import case_main, compose_train_config, run_cases_in_processes, table, timed_updates
 
 NUM_ENVS = 16
 TRAINED_STOP_BIAS = -5.0  # added to the STOP logit's bias: P(STOP) ~ 0.3 % a step, episodes of a navigating length
@@ -66,14 +62,6 @@ QUICK_UPDATES = 1
 HEADS_SHARE_TARGET = 0.40
 
 
-def _compose(overrides: list[str]):
-    from hydra import compose, initialize_config_module
-
-    from falcon.trainer.config import register_configs, to_train_config
-
-    register_configs()
-    with initialize_config_module(config_module="falcon.conf", version_base="1.3"):
-        return to_train_config(compose("config", overrides=overrides))
 
 
 def _env_only(cfg, steps: int) -> float:
@@ -138,16 +126,7 @@ def _train(cfg, updates: int, trained: bool) -> dict:
         if trained:
             with torch.no_grad():
                 trainer.net.actor_head.module.bias[STOP] += TRAINED_STOP_BIAS
-        rows = []
-        try:
-            for i in range(updates + 1):  # update 0: warm-up (first collector, allocator, lazy inits)
-                scalars = trainer.train_step()
-                if i:
-                    rows.append(scalars)
-        finally:
-            trainer._close_collector()
-            trainer.logger.close()
-    med = {k: statistics.median(r[k] for r in rows) for k in rows[0] if isinstance(rows[0][k], (int, float))}
+        med = timed_updates(trainer, updates)
     return {"fps": med["fps/total"], "env_s": med["time/env_s"], "policy_s": med["time/policy_forward_s"],
             "update_s": med["time/update_s"],
             "episode_length": med.get("episode/num_steps", float("nan")),
@@ -160,7 +139,7 @@ def run_case(index: int, quick: bool) -> dict:
     if cpus is not None:
         os.sched_setaffinity(0, sorted(os.sched_getaffinity(0))[:cpus])
     rollout = 16 if quick else 128
-    cfg = _compose(BASE + overrides + [f"trainer.rollout_length={rollout}", f"trainer.total_frames={10**9}"])
+    cfg = compose_train_config(BASE + overrides + [f"trainer.rollout_length={rollout}", f"trainer.total_frames={10**9}"])
     updates = QUICK_UPDATES if quick else updates
     out = {"label": label, "env_only_fps": _env_only(cfg, 16 if quick else 128)}
     if index == 0:
@@ -171,19 +150,11 @@ def run_case(index: int, quick: bool) -> dict:
     return out
 
 
-def _run_cases(quick: bool) -> list[dict]:
-    results = []
-    for i in range(len(CASES)):
-        done = subprocess.run([sys.executable, "-m", "benchmarks.bench_training", "--case", str(i)]
-                              + (["--quick"] if quick else []), check=True, capture_output=True, text=True,
-                              cwd=Path(__file__).resolve().parents[1])
-        results.append(json.loads(done.stdout.strip().splitlines()[-1]))
-    return results
 
 
 def run(quick: bool) -> str:
     load_before = os.getloadavg()[0]
-    results = _run_cases(quick)
+    results = run_cases_in_processes("benchmarks.bench_training", len(CASES), quick)
     load_after = os.getloadavg()[0]
     rows = []
     for (label, overrides, cpus, target, _), r in zip(CASES, results):
@@ -234,12 +205,7 @@ def run(quick: bool) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description="one case of the training benchmark (prints one JSON line)")
-    parser.add_argument("--case", type=int, required=True)
-    parser.add_argument("--quick", action="store_true")
-    args = parser.parse_args(argv)
-    print(json.dumps(run_case(args.case, args.quick)))
-    return 0
+    return case_main("one case of the training benchmark (prints one JSON line)", run_case, argv)
 
 
 if __name__ == "__main__":

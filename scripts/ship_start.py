@@ -9,7 +9,8 @@ match a run (``model``, ``resolution``, ``overrides``) and how the start was
 made: the training command (from the run folder's Hydra overrides), the
 commit, the frames and training seconds at that checkpoint, the machine and
 date, and the ``falcon-eval`` metrics of the summaries given (``val``: the
-human-free validation split; ``test``: with humans). Both files are written
+human-free validation split; ``test``: with humans); ``--supersedes`` names
+older starts ``pretrained:auto`` should pass over for this one. Both files are written
 atomically; the checkpoint keeps only the policy (:mod:`falcon.checkpoints`).
 """
 
@@ -51,6 +52,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--test", help="falcon-eval summary.json on social-proc-home/test, with humans")
     p.add_argument("--machine", required=True, help="the machine it was trained on, in words (with the load)")
     p.add_argument("--note", default="", help="anything a user should know")
+    p.add_argument("--supersedes", nargs="*", default=[], metavar="NAME",
+                   help="shipped starts this one replaces as pretrained:auto's pick (they stay loadable by name)")
     args = p.parse_args(argv)
     ckpt = Path(args.checkpoint)
     run_dir = ckpt.resolve().parent.parent
@@ -75,6 +78,7 @@ def main(argv: list[str] | None = None) -> int:
         "val": _metrics(args.val),
         "test": _metrics(args.test),
         "note": args.note,
+        **({"supersedes": list(args.supersedes)} if args.supersedes else {}),
     }
     target = pretrained.FOLDER / f"{args.name}.pt"
     torch_save(payload, target)

@@ -9,7 +9,8 @@ import sys
 import numpy as np
 import pytest
 import torch
-from env_fixtures import TINY_EXTRA, episode, room_config, room_world
+from dagger_room import room_factory
+from env_fixtures import TINY_EXTRA, room_config
 from hydra import compose, initialize_config_dir
 from policy_specs import action_spec, observation_spec, observations, single_thread  # noqa: F401 (autouse fixture)
 
@@ -71,25 +72,6 @@ def test_loss_is_the_cross_entropy_on_the_expert_action_over_replayed_sequences(
     depth_weights = next(net.trunk.encoder.depth_encoder.parameters())
     assert depth_weights.grad is not None and depth_weights.grad.abs().sum() > 0  # the trunk learns from the labels
     assert all(p.grad is None for p in net.critic_head.parameters())  # no critic loss
-
-
-def _room_episodes(n: int, seed: int = 0, near: float = 1.0, far: float = 2.0) -> list:
-    """``n`` episodes in the empty 8 x 6 m room, goals ``near``-``far`` metres from the start."""
-    rng = np.random.default_rng(seed)
-    out = []
-    for i in range(n):
-        start = rng.uniform([1.0, 1.0], [7.0, 5.0])
-        bearing, distance = rng.uniform(0, 2 * np.pi), rng.uniform(near, far)
-        goal = np.clip(start + distance * np.array([np.cos(bearing), np.sin(bearing)]), 0.6, [7.4, 5.4])
-        out.append(episode(start, goal, yaw=rng.uniform(-np.pi, np.pi), episode_id=str(i)))
-    return out
-
-
-ROOM = room_world(_room_episodes(40))
-
-
-def room_factory(env_cfg, reward_cfg, seed):
-    return make_env(env_cfg, reward_cfg, seed, world=ROOM)
 
 
 def _room_env_and_net(num_envs: int = 2):
@@ -158,9 +140,64 @@ def test_resume_continues_the_run_exactly(tmp_path):
     assert betas == pytest.approx([1.0, 0.5, 0.0, 0.0])  # β from 1 to 0 over the first half of the frames
 
 
-def test_imitation_beats_the_random_policy_in_an_empty_room(tmp_path):
-    """150 updates (~30 s): the learner reaches goals 1-2 m away and STOPs there; a random policy never does."""
-    summary = DAggerTrainer(_room_config(150, val=20), tmp_path, env_factory=room_factory).train()
+def _lag_one(cfg: TrainConfig) -> TrainConfig:
+    cfg.trainer.policy_lag = 1
+    return cfg
+
+
+def test_lag_one_steps_the_expert_in_the_collection_process_with_the_beta_of_each_batch(tmp_path):
+    seen = []
+
+    def record(batch, info):
+        seen.append(batch.clone())
+
+    trainer = DAggerTrainer(_lag_one(_room_config(4, rollout=8)), tmp_path, env_factory=room_factory,
+                            callbacks=[record])
+    trainer.train()
+    rows = read_metrics(tmp_path / "metrics.jsonl")
+    assert [r["train/policy_lag"] for r in rows] == [0, 1, 0, 1]  # segments of 2 updates: prefetched inside each
+    assert [r["dagger/beta"] for r in rows] == pytest.approx([1.0, 0.5, 0.0, 0.0])
+    # the worker's copy mixed with each batch's β: it reached the copy with the weights (a buffer)
+    assert [r["dagger/expert_share"] for r in rows][::2] == [1.0, 0.0]
+    assert torch.equal(seen[0][keys.ACTION], seen[0][EXPERT_ACTION])
+    assert 0.0 < rows[1]["dagger/expert_share"] < 1.0
+    # the expert ran over there, and its seconds came back in the batch
+    assert all(r["time/expert_s"] > 0 and r["time/policy_forward_s"] > 0 for r in rows)
+    assert trainer.behaviour.expert.planner.num_replans == 0  # (the trainer's own expert never stepped)
+
+
+def test_a_lag_one_run_interrupted_and_resumed_equals_the_uninterrupted_one(tmp_path):
+    whole = DAggerTrainer(_lag_one(_room_config(6, rollout=8)), tmp_path / "whole", env_factory=room_factory)
+    whole.train()
+
+    def stop_after_three(batch, info):
+        if info["update"] == 2:  # the batch of update 3 in flight
+            info["trainer"].request_stop()
+
+    DAggerTrainer(_lag_one(_room_config(6, rollout=8)), tmp_path / "cut", env_factory=room_factory,
+                  callbacks=[stop_after_three]).train()
+    cfg = _lag_one(_room_config(6, rollout=8))
+    cfg.resume = True
+    resumed = DAggerTrainer(cfg, tmp_path / "cut", env_factory=room_factory)
+    assert resumed.update == 3
+    resumed.train()
+    for name, tensor in whole.net.state_dict().items():
+        assert torch.equal(tensor, resumed.net.state_dict()[name]), name
+    keep = ("dagger/", "train/loss", "episode/count")
+    rows = [{k: v for k, v in r.items() if k.startswith(keep)} for r in read_metrics(tmp_path / "cut" / "metrics.jsonl")]
+    assert rows == [{k: v for k, v in r.items() if k.startswith(keep)}
+                    for r in read_metrics(tmp_path / "whole" / "metrics.jsonl")]
+
+
+@pytest.mark.parametrize("lag", [0, 1])
+def test_imitation_beats_the_random_policy_in_an_empty_room(tmp_path, lag):
+    """150 updates (~30 s): the learner reaches goals 1-2 m away and STOPs there; a random policy never does.
+
+    With ``policy_lag=1`` (each batch collected by the weights one update old) as well.
+    """
+    cfg = _room_config(150, val=20)
+    cfg.trainer.policy_lag = lag
+    summary = DAggerTrainer(cfg, tmp_path, env_factory=room_factory).train()
     policy, random = summary["validation"]["policy"], summary["validation"]["random"]
     assert policy["success"] >= 0.4 and policy["success"] > random["success"] + 0.3, summary["validation"]
     assert policy["spl"] > 0.3

@@ -66,6 +66,22 @@ def test_the_registry_lists_matches_and_resolves_starts(shelf):
     assert pretrained.checkpoint_path("pretrained:tiny-16") == shelf / "tiny-16.pt"
 
 
+def test_auto_passes_over_a_start_that_a_newer_matching_card_supersedes(shelf):
+    (shelf / "tiny-16-v2.pt").write_bytes((shelf / "tiny-16.pt").read_bytes())
+    (shelf / "tiny-16-v2.json").write_text(json.dumps(_card("tiny-16-v2", overrides={"hidden_size": 16})))
+    assert pretrained.matching("tiny", 16, {"hidden_size": 16}) == "tiny-16"  # two alike: the first by name
+    (shelf / "tiny-16-v2.json").write_text(json.dumps(_card("tiny-16-v2", overrides={"hidden_size": 16},
+                                                            supersedes=["tiny-16"])))
+    assert pretrained.matching("tiny", 16, {"hidden_size": 16}) == "tiny-16-v2"
+    assert pretrained.resolve("pretrained:tiny-16", "tiny", 16, {"hidden_size": 16})[0] == "tiny-16"  # still named
+    (shelf / "tiny-16-v2.json").write_text(json.dumps(_card("tiny-16-v2", supersedes="tiny-16")))
+    with pytest.raises(FalconInputError, match=r"tiny-16-v2\.json.*supersedes.*accepted: a list of start names"):
+        pretrained.card("tiny-16-v2")
+    # a card of another shape supersedes nothing for this one
+    (shelf / "tiny-16-v2.json").write_text(json.dumps(_card("tiny-16-v2", supersedes=["tiny-16"])))
+    assert pretrained.matching("tiny", 16, {"hidden_size": 16}) == "tiny-16"
+
+
 def test_a_start_of_another_shape_is_one_line_naming_both_shapes(shelf):
     with pytest.raises(FalconInputError) as err:
         pretrained.resolve("pretrained:tiny-16", "falcon_mini", 128)

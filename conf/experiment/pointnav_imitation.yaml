@@ -1,10 +1,11 @@
 # @package _global_
 # PointNav by imitation (algorithm=dagger, falcon/trainer/imitation.py): DAgger from the A* oracle, the
-# cheap start the SocialNav runs fine-tune (falcon/pretrained/tiny-64 is this run's final policy: 51 min of
+# cheap start the SocialNav runs fine-tune (falcon/pretrained/tiny-64-v2 is this run's final policy: 38.6 min of
 # training on the 2-core machine; RESULTS.md "PointNav starts"). Human-free, the paper's episodes (geodesic 3-12 m,
 # up to 500 steps: the env's defaults); the loss is the cross-entropy on the expert's actions, the pointnav
 # reward only logged. The expert acts with probability β, from 1 down to 0 over the first 307 k frames
-# (imitation.*), the learner's sampled action otherwise; the learning rate decays linearly to 0.
+# (imitation.*), the learner's sampled action otherwise; the learning rate decays linearly to 0. The next batch
+# is collected (env, learner copy and expert in one worker process) while the learner updates on this one.
 defaults:
   - override /model: tiny
   - override /reward: pointnav
@@ -12,12 +13,13 @@ defaults:
 name: pointnav_imitation  # names the run dir
 algorithm: dagger  # imitation of the A* expert, not PPO
 imitation:
-  beta_decay_share: 0.214  # β reaches 0 after 307 k frames: the rest is on the learner's own states
+  beta_decay_share: 0.1667  # β reaches 0 after 307 k frames: the rest is on the learner's own states
 env:
   humans: false  # PointNav: an empty scene
   resolution: 64  # depth image side, pixels
 trainer:
-  total_frames: 1433600  # env steps of imitation (about 45-50 min on 2 cores)
+  total_frames: 1843200  # env steps of imitation (39 min on the 2-core machine, 787 frames/s)
+  policy_lag: 1  # collect batch k+1 during update k (BENCHMARKS.md "DAgger training throughput"; 0: one after the other)
   rollout_length: 64  # steps per sub-env per update (1024 frames a batch)
   ppo_epochs: 4  # passes over each batch (with 2 passes and β over half of 1.84 M frames: 58 % val success at 45 min, vs 76 %)
   lr: 1.0e-3  # Adam learning rate: a supervised loss on a small network

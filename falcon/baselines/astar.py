@@ -39,6 +39,7 @@ class AStarConfig:
 
     heading_tolerance_deg: float = 15.0  # degrees; turn instead of stepping when the waypoint is farther off
     goal_lateral_tolerance: float = 0.1  # m; on the last leg, the sideways miss at the goal allowed by the heading
+    stop_margin: float = 0.0  # m; STOP once the geodesic distance is below the success distance minus this
     planner: PlannerConfig = field(default_factory=PlannerConfig)  # waypoint passing and replanning
 
     def __post_init__(self) -> None:
@@ -48,6 +49,9 @@ class AStarConfig:
         if not self.goal_lateral_tolerance > 0:
             raise FalconInputError(f"must be > 0 metres, got {self.goal_lateral_tolerance!r}",
                                    path="astar config", field="goal_lateral_tolerance")
+        if not (isinstance(self.stop_margin, (int, float)) and np.isfinite(self.stop_margin) and self.stop_margin >= 0):
+            raise FalconInputError(f"must be >= 0 metres, got {self.stop_margin!r}", path="astar config",
+                                   field="stop_margin")
 
 
 class WaypointFollower(OraclePolicy):
@@ -56,6 +60,9 @@ class WaypointFollower(OraclePolicy):
     def __init__(self, world: OracleWorld, cfg: AStarConfig | None = None):
         super().__init__(world)
         self.cfg = cfg or AStarConfig()
+        if self.cfg.stop_margin >= world.success_distance:
+            raise FalconInputError(f"must be below the success distance ({world.success_distance} m), got "
+                                   f"{self.cfg.stop_margin!r}", path="astar config", field="stop_margin")
         self.planner = WaypointPlanner(world.navgrids, self.cfg.planner)
         self._resize(0)
 
@@ -90,7 +97,7 @@ class WaypointFollower(OraclePolicy):
         return action
 
     def _stop_rows(self, obs: dict) -> np.ndarray:
-        return obs["geodesic"] < self.world.success_distance
+        return obs["geodesic"] < self.world.success_distance - self.cfg.stop_margin
 
 
 class AStarPolicy(WaypointFollower):

@@ -10,7 +10,10 @@ the fields a run is matched on: ``model`` (the policy variant), ``resolution``
 
 ``init_from=pretrained:NAME`` and ``falcon-eval policy=pretrained:NAME`` read
 them; ``init_from=pretrained:auto`` (the SocialNav ablations' default) picks
-the start whose ``model`` and ``resolution`` are the run's, or none.
+the start whose ``model`` and ``resolution`` are the run's, or none. A card may
+name older starts it ``supersedes`` (a list of names): ``auto`` then passes
+over them, and they stay shipped for the results made from them
+(``pretrained:NAME`` still loads them).
 
 >>> from falcon import pretrained
 >>> pretrained.is_pretrained("pretrained:auto"), pretrained.is_pretrained("runs/x/policy_final.pt")
@@ -61,6 +64,10 @@ def card(name: str, folder: Path | None = None, *, field: str = "init_from") -> 
     missing = [k for k in CARD_FIELDS if not isinstance(data, dict) or k not in data]
     if missing:
         raise FalconInputError(f"card lacks {missing}; a card holds {list(CARD_FIELDS)}", path=path, field=missing[0])
+    older = data.get("supersedes", [])
+    if not (isinstance(older, list) and all(isinstance(n, str) for n in older)):
+        raise FalconInputError(f"invalid value {older!r}; accepted: a list of start names", path=path,
+                               field="supersedes")
     return data
 
 
@@ -83,9 +90,15 @@ def describe(model: str, resolution: int, overrides: dict | None = None) -> str:
 
 
 def matching(model: str, resolution: int, overrides: dict | None = None, folder: Path | None = None) -> str | None:
-    """The start of this ``model`` variant, ``resolution`` and overrides, or None (the first by name if several)."""
+    """The start of this ``model`` variant, ``resolution`` and overrides, or None.
+
+    Of several, those no other matching card ``supersedes``; of those, the first by name.
+    """
     want = (str(model), int(resolution), dict(overrides or {}))
-    return next((name for name in names(folder) if shape(card(name, folder)) == want), None)
+    found = {name: card(name, folder) for name in names(folder)}
+    found = {name: c for name, c in found.items() if shape(c) == want}
+    superseded = {old for c in found.values() for old in c.get("supersedes") or ()}
+    return next((name for name in sorted(found) if name not in superseded), None)
 
 
 def resolve(spec: str, model: str, resolution: int, overrides: dict | None = None, *, field: str = "init_from",

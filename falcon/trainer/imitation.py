@@ -7,7 +7,11 @@ interrupts and resume):
 1. β for this batch from the schedule (:func:`~falcon.trainer.imitation_config.beta_at`);
 2. the local torchrl collector steps :class:`~falcon.trainer.imitation_policy.DAggerPolicy`:
    at every step the learner samples, the A* expert labels the state, and the
-   expert's action is executed with probability β (per step), else the learner's;
+   expert's action is executed with probability β (per step), else the learner's.
+   With ``trainer.policy_lag=1`` one collection process steps a copy of it,
+   expert included, and collects batch k+1 (with its β and the weights before
+   update k) while update k runs, as for PPO (``collection/overlap.py``; on
+   against off: BENCHMARKS.md "DAgger training throughput");
 3. ``trainer.ppo_epochs`` passes over ``trainer.num_minibatches`` minibatches of
    whole sequences (PPO's ``sequence_minibatches``), each one Adam step on the
    cross-entropy of the learner's logits on the expert's actions
@@ -22,7 +26,8 @@ initialisation in the checkpoints (policy-only checkpoints are PPO's format,
 so ``init_from=`` and ``falcon-eval policy=`` read them; an RL fine-tuning
 resets the critic by default). Exact resume falls out of PPO's segments: β
 is a function of the restored frame count and the mixing coins come from the
-restored torch RNG.
+restored torch RNG (with ``policy_lag=1``, from the collection process's, which
+each segment seeds).
 """
 
 from __future__ import annotations
@@ -34,7 +39,7 @@ from pathlib import Path
 from tensordict import TensorDictBase
 
 from falcon import keys
-from falcon.baselines.astar import AStarPolicy
+from falcon.baselines.astar import AStarConfig, AStarPolicy
 from falcon.errors import FalconInputError
 from falcon.losses.imitation import EXPERT_ACTION, ImitationLoss
 from falcon.trainer.build import EnvFactory
@@ -69,7 +74,7 @@ class DAggerTrainer(PPOTrainer):
             raise FalconInputError(f"invalid value {cfg.algorithm!r}; accepted: dagger (the DAgger trainer)",
                                    path="training config", field="algorithm")
         super().__init__(cfg, run_dir, env_factory=env_factory, callbacks=callbacks)
-        self.expert = AStarPolicy.from_env(self.env)
+        self.expert = AStarPolicy.from_env(self.env, cfg=AStarConfig(stop_margin=cfg.imitation.expert_stop_margin))
         self.behaviour = DAggerPolicy(self.net, self.expert)
         self.loss = self.parts.loss = ImitationLoss(self.net.trunk, self.net.actor_head)
         # the collector steps learner + expert (the collection built for PPO has not started: no segment yet)

@@ -7,6 +7,10 @@ learner's network, batch shape, optimizer and schedule are the ``model`` and
 ``total_frames``, ``checkpoint_every``); the keys of PPO's objective
 (``gamma``, ``gae_lambda``, ``clip_epsilon``, the coefficients) are not read.
 
+The expert STOPs once the geodesic distance is below the success distance
+minus ``expert_stop_margin``: a learner that copies its STOP a few
+centimetres early still stops inside the success radius.
+
 β, the share of the steps the expert acts, falls linearly from ``beta_start``
 to ``beta_end`` over the first ``beta_decay_share`` of ``trainer.total_frames``
 and stays at ``beta_end`` after:
@@ -23,6 +27,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from falcon.errors import FalconInputError
+from falcon.sim.config import SimConfig
 
 
 @dataclass
@@ -32,6 +37,7 @@ class ImitationConfig:
     beta_start: float = 1.0  # share of the steps the A* expert acts (else the learner's sampled action) at frame 0
     beta_end: float = 0.0  # share after the decay
     beta_decay_share: float = 0.5  # share of trainer.total_frames over which β goes linearly from beta_start to beta_end
+    expert_stop_margin: float = 0.0  # m; the expert STOPs this far inside the success distance (its STOP labels too)
 
 
 def beta_at(cfg: ImitationConfig, frames: int, total_frames: int) -> float:
@@ -60,6 +66,10 @@ def validate_imitation(cfg) -> None:
     i = cfg.imitation
     for key in ("beta_start", "beta_end", "beta_decay_share"):
         _share(f"imitation.{key}", getattr(i, key))
+    success = SimConfig.success_distance
+    margin = i.expert_stop_margin
+    if not isinstance(margin, (int, float)) or isinstance(margin, bool) or not 0.0 <= margin < success:
+        raise _bad("imitation.expert_stop_margin", margin, f"metres in [0, {success}) (the success distance)")
     # the expert is built on the trainer's own env (its maps) and steps beside the learner: in this process, or
     # with policy_lag=1 in the one collection process (falcon/trainer/imitation_policy.py)
     if cfg.collector.backend != "local":
