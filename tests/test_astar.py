@@ -94,6 +94,14 @@ def test_follower_turns_toward_the_waypoint_then_steps_and_stops_only_within_suc
     assert action == [FORWARD]
 
 
+def test_a_stop_margin_moves_the_stop_inside_the_success_distance():
+    world = OracleWorld(navgrids=[two_rooms()], obstacle_sets=None)
+    poses, goal, geodesic = [[2.85, 3.0, 0.0], [2.9, 3.0, 0.0]], [[3.0, 3.0]] * 2, [0.15, 0.1]
+    assert AStarPolicy(world)(obs_td(poses, goal, geodesic))[keys.ACTION].tolist() == [STOP, STOP]
+    margin = AStarPolicy(world, AStarConfig(stop_margin=0.07))  # STOP below 0.13 m
+    assert margin(obs_td(poses, goal, geodesic))[keys.ACTION].tolist() == [FORWARD, STOP]
+
+
 def test_the_baseline_reads_no_observation_and_no_human():
     policy = AStarPolicy(OracleWorld(navgrids=[two_rooms()], obstacle_sets=None))
     read = set(policy.in_keys)
@@ -107,6 +115,10 @@ def test_bad_settings_fail_at_construction():
         AStarConfig(heading_tolerance_deg=0.0)
     with pytest.raises(FalconInputError, match="waypoint_radius"):
         PlannerConfig(waypoint_radius=-1.0)
+    with pytest.raises(FalconInputError, match="stop_margin.*>= 0 metres"):
+        AStarConfig(stop_margin=-0.1)
+    with pytest.raises(FalconInputError, match=r"stop_margin.*below the success distance \(0\.2 m\)"):
+        AStarPolicy(OracleWorld(navgrids=[two_rooms()], obstacle_sets=None), AStarConfig(stop_margin=0.2))
 
 
 def test_a_bearing_exactly_between_two_headings_is_met_instead_of_swinging():

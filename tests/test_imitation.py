@@ -151,8 +151,10 @@ def test_lag_one_steps_the_expert_in_the_collection_process_with_the_beta_of_eac
     def record(batch, info):
         seen.append(batch.clone())
 
-    trainer = DAggerTrainer(_lag_one(_room_config(4, rollout=8)), tmp_path, env_factory=room_factory,
-                            callbacks=[record])
+    cfg = _lag_one(_room_config(4, rollout=8))
+    cfg.imitation.expert_stop_margin = 0.05
+    trainer = DAggerTrainer(cfg, tmp_path, env_factory=room_factory, callbacks=[record])
+    assert trainer.behaviour.expert.cfg.stop_margin == 0.05  # (the collection's copy is made from it)
     trainer.train()
     rows = read_metrics(tmp_path / "metrics.jsonl")
     assert [r["train/policy_lag"] for r in rows] == [0, 1, 0, 1]  # segments of 2 updates: prefetched inside each
@@ -170,16 +172,16 @@ def test_a_lag_one_run_interrupted_and_resumed_equals_the_uninterrupted_one(tmp_
     whole = DAggerTrainer(_lag_one(_room_config(6, rollout=8)), tmp_path / "whole", env_factory=room_factory)
     whole.train()
 
-    def stop_after_three(batch, info):
-        if info["update"] == 2:  # the batch of update 3 in flight
+    def stop_after_two(batch, info):
+        if info["update"] == 1:  # the end of the first segment (updates 0-1; the next ones prefetch within theirs)
             info["trainer"].request_stop()
 
     DAggerTrainer(_lag_one(_room_config(6, rollout=8)), tmp_path / "cut", env_factory=room_factory,
-                  callbacks=[stop_after_three]).train()
+                  callbacks=[stop_after_two]).train()
     cfg = _lag_one(_room_config(6, rollout=8))
     cfg.resume = True
     resumed = DAggerTrainer(cfg, tmp_path / "cut", env_factory=room_factory)
-    assert resumed.update == 3
+    assert resumed.update == 2
     resumed.train()
     for name, tensor in whole.net.state_dict().items():
         assert torch.equal(tensor, resumed.net.state_dict()[name]), name
@@ -243,6 +245,8 @@ def test_the_experiment_trains_by_dagger_and_its_checkpoint_loads_for_init_from_
     ({"algorithm": "sarsa"}, "algorithm"),
     ({"imitation.beta_start": 1.5}, "imitation.beta_start"),
     ({"imitation.beta_decay_share": -0.1}, "imitation.beta_decay_share"),
+    ({"imitation.expert_stop_margin": 0.2}, "imitation.expert_stop_margin"),
+    ({"imitation.expert_stop_margin": -0.01}, "imitation.expert_stop_margin"),
     ({"collector.backend": "multiprocess", "collector.num_workers": 2}, "collector.backend"),
     ({"aux.heads": ["count"]}, "aux.heads"),
 ])

@@ -1,6 +1,6 @@
 # @package _global_
 # Quickstart (the README's main job): the paper's task in minutes on 2 CPU cores. The shipped PointNav
-# start (falcon/pretrained/tiny-64) is fine-tuned among walking humans with the SCP reward and the three
+# start (falcon/pretrained/tiny-64-v2) is fine-tuned among walking humans with the SCP reward and the three
 # SPM heads (Falcon, SPEC Table II's last row); at the end the fine-tuned policy, the start it began from
 # and A* are scored on the same test episodes with humans, and the table is printed.
 defaults:

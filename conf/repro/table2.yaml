@@ -3,7 +3,7 @@
 #   pip install -e '.[repro]'                  # the joblib launcher: two runs side by side
 #   falcon-train -m repro=table2              # every experiment/ablation/* row x seeds 1, 2, 3
 #   falcon-report repro results/table2 --write RESULTS.md
-# Each run fine-tunes the shipped start (tiny, 64x64) for the same frame budget on one core, then scores its final
+# Each run fine-tunes the shipped start tiny-64 (tiny, 64x64) for the same frame budget on one core, then scores its final
 # policy on social-proc-home/test and social-proc-hall/test (every episode, with humans, sampled actions; no
 # checkpoint is chosen) and its saved policies on 50 val episodes (the learning curve), and leaves its small
 # folder in results/table2/<name>/seed<k>/ (falcon/cli/train_export.py). A run whose folder holds done.json is
@@ -23,6 +23,7 @@ hydra:
     dir: outputs/repro_table2  # the runs' checkpoints (not committed); stable, so an interrupted run resumes
     subdir: ${name}/seed${seed}  # one run dir per (row, seed)
 
+init_from: pretrained:tiny-64  # the start every committed row fine-tuned (pretrained:auto now picks tiny-64-v2, which supersedes it)
 resume: true  # continue a run interrupted in an earlier session (a new run when its folder holds no checkpoint)
 env:
   resolution: 64  # the shipped start's
