@@ -18,6 +18,7 @@ TOY = [
     "export.curve_episodes=2", "export.num_envs=2",
     "+export.env={max_steps: 20, extra: {num_scenes: 1, episodes_per_scene: 3, include_castle: false}}",
     "hydra.launcher.n_jobs=1",
+    "init_from=null",  # (the sweep names the shipped start at 64², which the toy network cannot load)
 ]
 ROWS = ("ablation/pointnav", "ablation/falcon")
 
