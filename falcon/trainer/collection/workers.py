@@ -243,10 +243,6 @@ class WorkerCollection(abc.ABC):
             return
         self._run(lambda: self.collector.update_policy_weights_(self.weights()), defer_failure=True)
 
-    def policy_changed(self) -> None:
-        """The learner's policy state changed without an update (e.g. DAgger's β): sent to the workers as weights."""
-        self.sync_weights()
-
     def close(self) -> None:
         """Stops the workers (a later :meth:`start_segment` starts new ones)."""
         if self.collector is not None:
