@@ -12,7 +12,10 @@ target), one torch thread:
 - ``aux.group_by_length``: the aux heads' episode segments run in groups of
   similar length (against every segment padded to the batch's longest), for a
   fresh policy's short episodes and for a trained policy's longer ones;
-- ``trainer.fused_adam``: Adam's fused kernel against torch's default;
+- ``model.encoder_chunk_mib``: a training minibatch through the depth encoder
+  in pieces of at most that many MiB of feature maps (against one call), on
+  ``falcon`` at 128² under bf16, where a minibatch's maps take gigabytes (at
+  ``falcon_mini`` 64² the default budget holds a whole minibatch: one call);
 - ``trainer.reuse_freed_memory``: glibc keeps freed blocks for reuse, against
   its default (every large block a fresh, zero-filled mmap). A process-wide
   setting, so the two sides run as two processes side by side, each timing
@@ -46,7 +49,8 @@ from falcon import keys
 from falcon.modules.actor_critic import build_policy
 from falcon.modules.aux_heads import SPM_HEADS, build_aux_heads
 from falcon.modules.sequence_head import set_head_speed_paths, set_length_grouping
-from falcon.modules.visual_encoder import set_encoder_precision, set_encoder_speed_paths
+from falcon.modules.visual_encoder import set_encoder_chunking, set_encoder_precision, set_encoder_speed_paths
+from falcon.trainer.config import ModelConfig
 
 VARIANT, SIZE = "falcon_mini", 64
 STEP_BATCH = 16  # a collection step: B = 16 sub-envs (the training benchmark's)
@@ -140,6 +144,23 @@ def _aux_rows(pairs: int) -> list[list[str]]:
     return rows
 
 
+CHUNK_VARIANT, CHUNK_SIZE = "falcon", 128  # where a minibatch's feature maps take gigabytes
+
+
+def _chunk_rows(pairs: int, seq_shape: tuple[int, int]) -> list[list[str]]:
+    torch.manual_seed(0)
+    net = build_policy(_obs_spec(CHUNK_SIZE), Categorical(4), CHUNK_VARIANT)
+    set_encoder_precision(net.network, "bf16")
+    budget = ModelConfig().encoder_chunk_mib
+    (cap,) = set_encoder_chunking(net.network, budget)
+    fn = _forward_backward(net, _inputs(seq_shape, CHUNK_SIZE, torch.Generator().manual_seed(0)))
+    on_s, off_s = on_off(fn, lambda on: set_encoder_chunking(net.network, budget if on else None), pairs)
+    b, t = seq_shape
+    return [_row("depth encoder in pieces (against one call)", "model.encoder_chunk_mib=null",
+                 f"`{CHUNK_VARIANT}` {CHUNK_SIZE}², bf16; {budget:,.0f} MiB: {cap} samples a call",
+                 f"fwd+bwd, {b}x{t} steps", b * t, on_s, off_s)]
+
+
 def _adam_rows(pairs: int) -> list[list[str]]:
     torch.manual_seed(0)
     net = build_policy(_obs_spec(SIZE), Categorical(4), VARIANT)
@@ -194,11 +215,13 @@ def _allocator_rows(passes: int) -> list[list[str]]:
 
 def run(quick: bool) -> str:
     pairs = 1 if quick else 7
+    chunk_pairs = 1 if quick else 3
     threads = torch.get_num_threads()
     load_start = os.getloadavg()
     torch.set_num_threads(1)
     try:
         rows = _encoder_rows(pairs) + _aux_rows(pairs) + _adam_rows(3 if quick else 5 * pairs)
+        rows += _chunk_rows(chunk_pairs, (2, 128) if quick else ALLOC_SHAPE)  # (~30 s a full pass)
         rows += _allocator_rows(1 if quick else 5)
     finally:
         torch.set_num_threads(threads)
@@ -207,9 +230,10 @@ def run(quick: bool) -> str:
     return "\n".join([
         "## Speed paths: each on against off",
         "",
-        (f"`{VARIANT}` at {SIZE}² depth, torch {torch.__version__}, 1 intra-op thread, CPU; the policy passes as in "
+        (f"`{VARIANT}` at {SIZE}² depth unless the row says otherwise, torch {torch.__version__}, 1 intra-op "
+         "thread, CPU; the policy passes as in "
          "the modules section (trunk + actor, and + critic + backward). Each path's on and off calls alternate "
-         f"({pairs} pair(s) after a warm-up pair); figures are medians of the process's CPU time, so other jobs on "
+         f"({pairs} pair(s) after a warm-up pair; the encoder-pieces row {chunk_pairs}); figures are medians of the process's CPU time, so other jobs on "
          "the machine slow neither side. `on vs off` = off time / on time (> 1: the path pays). Every path computes "
          "the same function (tests/test_encoder_speedups.py, tests/test_speed_path_toggles.py); its config key "
          "switches it off. Aux segments: random episode starts at the given rate; off pads every segment to the "

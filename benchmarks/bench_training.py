@@ -126,11 +126,27 @@ def _train(cfg, updates: int, trained: bool) -> dict:
         if trained:
             with torch.no_grad():
                 trainer.net.actor_head.module.bias[STOP] += TRAINED_STOP_BIAS
+        learner_threads = torch.get_num_threads()
         med = timed_updates(trainer, updates)
     return {"fps": med["fps/total"], "env_s": med["time/env_s"], "policy_s": med["time/policy_forward_s"],
-            "update_s": med["time/update_s"],
+            "update_s": med["time/update_s"], "gae_s": med["time/gae_s"], "learner_threads": learner_threads,
+            "policy_lag": cfg.trainer.policy_lag,
             "episode_length": med.get("episode/num_steps", float("nan")),
             "collect_wait_s": med.get("time/collect_wait_s", float("nan"))}
+
+
+def compute_ceiling(case: dict, timed: dict) -> float | None:
+    """Frames/s if the case's cores ran its collection and its updates back to back with no idle time.
+
+    Defined where each part ran on one core: the overlap (``policy_lag=1``: a one-thread collection process
+    beside the learner) with a one-thread learner, or a process pinned to one CPU. ``None`` otherwise (a
+    2-thread learner's or renderer's seconds are not one core's work).
+    """
+    one_core_each = case["cores"] == 1 or (timed["policy_lag"] == 1 and case["cores"] == 2)
+    if timed["learner_threads"] != 1 or not one_core_each:
+        return None
+    work_s = timed["env_s"] + timed["policy_s"] + timed["gae_s"] + timed["update_s"]
+    return case["cores"] * case["frames_per_update"] / work_s
 
 
 def run_case(index: int, quick: bool) -> dict:
@@ -141,7 +157,8 @@ def run_case(index: int, quick: bool) -> dict:
     rollout = 16 if quick else 128
     cfg = compose_train_config(BASE + overrides + [f"trainer.rollout_length={rollout}", f"trainer.total_frames={10**9}"])
     updates = QUICK_UPDATES if quick else updates
-    out = {"label": label, "env_only_fps": _env_only(cfg, 16 if quick else 128)}
+    out = {"label": label, "env_only_fps": _env_only(cfg, 16 if quick else 128), "cores": len(os.sched_getaffinity(0)),
+           "frames_per_update": NUM_ENVS * rollout}
     if index == 0:
         out["resets"] = _resets(cfg)
         out["resets_off"] = _resets(cfg, cache_mib=0.0)  # env.episode_cache_mib's on/off row, same process
@@ -162,11 +179,14 @@ def run(quick: bool) -> str:
             t = r[policy]
             share = t["fps"] / r["env_only_fps"]
             verdict = "" if target is None else (" (meets)" if t["fps"] >= target else " (misses)")
+            ceiling = compute_ceiling(r, t)
             rows.append([label, "fresh" if policy == "fresh" else "trained-like", f"{t['episode_length']:.0f}",
                          f"{t['fps']:,.0f}", f"{r['env_only_fps']:,.0f}", f"{100 * share:.0f}%",
-                         f"≥ {target:,.0f}{verdict}" if target else "", f"{t['env_s']:.2f}", f"{t['update_s']:.2f}"])
+                         f"≥ {target:,.0f}{verdict}" if target else "",
+                         "-" if ceiling is None else f"{ceiling:,.0f}",
+                         f"{t['env_s'] + t['policy_s']:.2f}", f"{t['update_s']:.2f}"])
     head = ["case", "policy", "episode length, steps", "train frames/s", "env-only frames/s (same run)",
-            "train / env-only", "target", "env s / update", "update s / update"]
+            "train / env-only", "target", "ceiling frames/s (same run)", "collect s / update", "update s / update"]
     resets = results[0]["resets"]
     settings = "; ".join(f"{label}: `{' '.join(ov)}`" + (f" (pinned to {cpus} CPU)" if cpus else "")
                          for label, ov, cpus, _, _ in CASES)
@@ -182,6 +202,13 @@ def run(quick: bool) -> str:
         f"{load_before:.1f} at the start, {load_after:.1f} at the end, on {os.cpu_count()} cores.",
         "",
         table(head, rows),
+        "",
+        "Ceiling: the most frames/s these kernels allow on the case's cores, "
+        "`cores × frames per update / (collect + GAE + update seconds per update)`, each part timed in this run on "
+        "one core of its own (a one-thread learner beside the one-thread collection process of "
+        "`trainer.policy_lag=1` on 2 cores, or both on the one core of a pinned process); a case whose ceiling is "
+        "below its target cannot meet it by packing the work better, only by doing less or faster work. '-': a 2-thread "
+        "learner's or renderer's seconds are not one core's. Collect = env + the behaviour policy's forward.",
         "",
         "Episode resets (tiny 64² case's env, one sub-env at a time, B = 16): simulator construction, which prepares "
         f"every episode, {resets['build_s']:.1f} s for {resets['episodes']} episodes; a reset "

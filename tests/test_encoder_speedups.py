@@ -1,6 +1,8 @@
-"""The encoder's speed paths compute the same function: dense small-map convs, channels-last max-pool, bf16 autocast.
+"""The encoder's speed paths compute the same function: dense small-map convs, channels-last max-pool, bf16 autocast,
+a large batch in pieces.
 
-Each is switched off by its config key through ``set_encoder_speed_paths`` / ``set_encoder_precision``.
+Each is switched off by its config key through ``set_encoder_speed_paths`` / ``set_encoder_precision`` /
+``set_encoder_chunking``.
 """
 
 from __future__ import annotations
@@ -13,7 +15,13 @@ from torch import nn
 from falcon.errors import FalconInputError
 from falcon.modules.resnet import ChannelsLastMaxPool2d
 from falcon.modules.small_map_conv import MIN_FP32_BATCH, SmallMapConv2d, dense_tap_index, use_small_map_convs
-from falcon.modules.visual_encoder import ResNetDepthEncoder, set_encoder_precision, set_encoder_speed_paths
+from falcon.modules.visual_encoder import (
+    ResNetDepthEncoder,
+    SimpleCNNDepthEncoder,
+    set_encoder_chunking,
+    set_encoder_precision,
+    set_encoder_speed_paths,
+)
 
 CASES = [  # (in, out, kernel, stride, padding, input side, bias)
     (8, 4, 3, 1, 1, 2, False),
@@ -194,6 +202,16 @@ def test_config_rejects_unknown_precision():
         validate_config(cfg)
 
 
+@pytest.mark.parametrize("bad", [0, -5.0, "big", True])
+def test_config_rejects_an_impossible_chunk_budget(bad):
+    from falcon.trainer.config import TrainConfig, validate_config
+
+    cfg = TrainConfig(name="x")
+    cfg.model.encoder_chunk_mib = bad
+    with pytest.raises(FalconInputError, match="model.encoder_chunk_mib"):
+        validate_config(cfg)
+
+
 def test_grouped_conv_keeps_the_conv2d_path():
     torch.manual_seed(6)
     conv = SmallMapConv2d(4, 4, 3, padding=1, groups=2, bias=False, input_hw=(2, 2))
@@ -209,3 +227,46 @@ def test_module_examples_run():
 
     result = doctest.testmod(small_map_conv)
     assert result.attempted > 0 and result.failed == 0
+
+
+def _net_calls(enc) -> list[int]:
+    """Batch sizes of the encoder's network calls during the next forward (a hook on its first conv)."""
+    first = next(m for m in enc.modules() if isinstance(m, nn.Conv2d))
+    seen: list[int] = []
+    first.register_forward_hook(lambda mod, inp, out: seen.append(inp[0].shape[0]))
+    return seen
+
+
+@pytest.mark.parametrize("make", [lambda: ResNetDepthEncoder(1, 32, 32, 16, resnet_depth=18, base_planes=8, groups=4),
+                                  lambda: SimpleCNNDepthEncoder(1, 40, 40, 16)])
+def test_pieces_compute_the_one_call_values_and_gradients(make):
+    torch.manual_seed(3)
+    enc = make()
+    depth = torch.rand(2, 11, 1, *enc.input_hw)  # (B, T, ...) as a minibatch of sequences: 22 samples
+    per_sample_mib = enc.values_per_sample() * 4 / 2**20
+    assert set_encoder_chunking(enc, 5.5 * per_sample_mib) == [5]  # 5 fp32 samples fit
+    calls = _net_calls(enc)
+    out = enc(depth)
+    assert calls == [5, 5, 5, 5, 2]
+    g = torch.randn_like(out)
+    grads = torch.autograd.grad((out * g).sum(), list(enc.parameters()))
+    assert set_encoder_chunking(enc, None) == [None]
+    calls.clear()
+    ref = enc(depth)
+    assert calls == [22]
+    ref_grads = torch.autograd.grad((ref * g).sum(), list(enc.parameters()))
+    torch.testing.assert_close(out, ref, atol=1e-5, rtol=1e-5)
+    for a, b in zip(grads, ref_grads):
+        torch.testing.assert_close(a, b, atol=1e-4, rtol=1e-4)
+
+
+def test_the_cap_counts_the_precisions_bytes_and_refuses_a_non_positive_budget():
+    enc = ResNetDepthEncoder(1, 32, 32, 16, resnet_depth=18, base_planes=8, groups=4)
+    mib = 10 * enc.values_per_sample() * 4 / 2**20
+    assert set_encoder_chunking(enc, mib) == [10]
+    set_encoder_precision(enc, "bf16")
+    assert set_encoder_chunking(enc, mib) == [20]  # 2 bytes a value
+    assert set_encoder_chunking(enc, 1e-9) == [1]  # at least one sample a call
+    for bad in (0, -1.0):
+        with pytest.raises(FalconInputError, match="model.encoder_chunk_mib"):
+            set_encoder_chunking(enc, bad)

@@ -9,6 +9,7 @@ from trainer_helpers import tiny_config
 from falcon.modules.resnet import ChannelsLastMaxPool2d
 from falcon.modules.sequence_head import EpisodeSequenceHead, set_length_grouping
 from falcon.modules.small_map_conv import SmallMapConv2d
+from falcon.modules.visual_encoder import ResNetDepthEncoder
 from falcon.trainer.build import build_training
 
 
@@ -62,3 +63,18 @@ def test_the_trainer_turns_each_path_on_by_default_and_off_by_its_key():
     off = _parts(model__small_map_convs=False, model__channels_last_pool=False, aux__group_by_length=False,
                  trainer__fused_adam=False)
     assert _flags(off) == ({False}, {False}, {False}, False)
+
+
+def _depth_encoder(parts):
+    (enc,) = [m for m in parts.net.network.modules() if isinstance(m, ResNetDepthEncoder)]
+    return enc
+
+
+def test_the_trainer_caps_the_encoders_calls_by_default_and_not_with_a_null_budget():
+    enc = _depth_encoder(_parts())
+    from falcon.trainer.config import ModelConfig
+
+    budget = ModelConfig().encoder_chunk_mib
+    assert enc.max_batch == max(1, int(budget * 2**20 // (enc.values_per_sample() * 4)))
+    assert _depth_encoder(_parts(model__encoder_chunk_mib=None)).max_batch is None
+    assert _depth_encoder(_parts(model__encoder_chunk_mib=0.01)).max_batch < enc.max_batch

@@ -27,7 +27,13 @@ stage at 64² depth), its stem max-pool runs in channels-last memory
 ``model.channels_last_pool``), both switched by :func:`set_encoder_speed_paths`;
 and :func:`set_encoder_precision` with ``"bf16"`` (``model.precision``) runs
 the encoder's convs and matmuls under bfloat16 autocast (fp32 weights and
-output; its rows ``model.precision=bf16`` there).
+output; its rows ``model.precision=bf16`` there). :func:`set_encoder_chunking`
+(``model.encoder_chunk_mib``) runs a large batch (a training minibatch) in
+pieces whose feature maps take at most that many MiB each, the pieces' outputs
+concatenated: every sample's features are its own (GroupNorm normalises per
+sample), so the function is the same, and its gradients are the sum over the
+pieces (its row ``model.encoder_chunk_mib`` there: PyTorch's CPU convolutions
+slow down on calls of gigabytes).
 """
 
 from __future__ import annotations
@@ -41,7 +47,7 @@ from falcon.modules.small_map_conv import SmallMapConv2d, use_small_map_convs
 from falcon.modules.variants import PolicyVariant
 
 __all__ = ["ResNetDepthEncoder", "SimpleCNNDepthEncoder", "make_depth_encoder", "set_encoder_precision",
-           "set_encoder_speed_paths", "PRECISIONS", "CNN_LAYERS", "CNN_LAYERS_SMALL"]
+           "set_encoder_speed_paths", "set_encoder_chunking", "PRECISIONS", "CNN_LAYERS", "CNN_LAYERS_SMALL"]
 
 #: compute precisions of the depth encoder: autocast dtype per name (None: plain fp32)
 PRECISIONS = {"fp32": None, "bf16": torch.bfloat16}
@@ -69,6 +75,9 @@ class _DepthEncoderBase(nn.Module):
             raise FalconInputError(f"depth {height}x{width} is too small to pool 2x", field="avg_pool")
         #: a key of PRECISIONS: the dtype the convs and matmuls run in (set_encoder_precision)
         self.precision = "fp32"
+        #: the most samples one call of the network takes; None: any number (set_encoder_chunking)
+        self.max_batch: int | None = None
+        self._values_per_sample: int | None = None
 
     def _images(self, depth: torch.Tensor) -> tuple[torch.Tensor, torch.Size]:
         lead = depth.shape[:-3]
@@ -76,11 +85,35 @@ class _DepthEncoderBase(nn.Module):
         return self.pool(x), lead
 
     def _features(self, x: torch.Tensor) -> torch.Tensor:
+        if self.max_batch is None or x.shape[0] <= self.max_batch:
+            return self._call(x)
+        return torch.cat([self._call(part) for part in x.split(self.max_batch)])
+
+    def _call(self, x: torch.Tensor) -> torch.Tensor:
         dtype = PRECISIONS[self.precision]
         if dtype is None:
             return self._net(x)
         with torch.autocast(x.device.type, dtype=dtype):
             return self._net(x).float()
+
+    def values_per_sample(self) -> int:
+        """Feature-map values one sample's pass writes (every leaf module's output), found by one probe forward."""
+        if self._values_per_sample is None:
+            total = [0]
+            hooks = [m.register_forward_hook(lambda mod, inp, out: total.__setitem__(0, total[0] + out.numel()))
+                     for m in self._net_modules() if not list(m.children())]
+            param = next(self.parameters())
+            try:
+                with torch.no_grad():
+                    self._net(torch.zeros(1, self.in_channels, *self.input_hw, device=param.device))
+            finally:
+                for h in hooks:
+                    h.remove()
+            self._values_per_sample = total[0]
+        return self._values_per_sample
+
+    def _net_modules(self):
+        return (m for name, m in self.named_modules() if name != "pool")
 
 
 class ResNetDepthEncoder(_DepthEncoderBase):
@@ -172,6 +205,27 @@ def set_encoder_precision(module: nn.Module, precision: str) -> int:
     for m in encoders:
         m.precision = precision
     return len(encoders)
+
+
+def set_encoder_chunking(module: nn.Module, chunk_mib: float | None) -> list[int | None]:
+    """Caps each depth encoder's call inside ``module`` at ``chunk_mib`` MiB of feature maps (``model.encoder_chunk_mib``).
+
+    An encoder takes at most ``floor(chunk_mib MiB / (values per sample × bytes per value of its precision))``
+    samples (at least 1) a call; ``None`` lifts the cap. Set the precision first (bf16 halves the bytes).
+    Returns each encoder's cap.
+    """
+    if chunk_mib is not None and not chunk_mib > 0:
+        raise FalconInputError(f"must be > 0 or null, got {chunk_mib!r}", field="model.encoder_chunk_mib")
+    caps = []
+    for m in module.modules():
+        if isinstance(m, _DepthEncoderBase):
+            if chunk_mib is None:
+                m.max_batch = None
+            else:
+                value_bytes = 4 if PRECISIONS[m.precision] is None else 2
+                m.max_batch = max(1, int(chunk_mib * 2**20 // (m.values_per_sample() * value_bytes)))
+            caps.append(m.max_batch)
+    return caps
 
 
 def set_encoder_speed_paths(module: nn.Module, *, small_map_convs: bool = True, channels_last_pool: bool = True) -> int:
