@@ -207,8 +207,8 @@ def run(quick: bool) -> str:
         "`cores × frames per update / (collect + GAE + update seconds per update)`, each part timed in this run on "
         "one core of its own (a one-thread learner beside the one-thread collection process of "
         "`trainer.policy_lag=1` on 2 cores, or both on the one core of a pinned process); a case whose ceiling is "
-        "below its target cannot meet it by packing the work better, only by doing less or faster work. '-': a 2-thread "
-        "learner's or renderer's seconds are not one core's. Collect = env + the behaviour policy's forward.",
+        "below its target cannot meet it by packing the work better, only by doing less or faster work. '-': a "
+        "2-thread learner's or renderer's seconds are not one core's. Collect = env + the behaviour policy's forward.",
         "",
         "Episode resets (tiny 64² case's env, one sub-env at a time, B = 16): simulator construction, which prepares "
         f"every episode, {resets['build_s']:.1f} s for {resets['episodes']} episodes; a reset "

@@ -11,6 +11,7 @@ from falcon.modules.sequence_head import EpisodeSequenceHead, set_length_groupin
 from falcon.modules.small_map_conv import SmallMapConv2d
 from falcon.modules.visual_encoder import ResNetDepthEncoder
 from falcon.trainer.build import build_training
+from falcon.trainer.config import ModelConfig
 
 
 def _lstm_lengths(head: EpisodeSequenceHead, x, is_init) -> tuple[torch.Tensor, list[int]]:
@@ -72,8 +73,6 @@ def _depth_encoder(parts):
 
 def test_the_trainer_caps_the_encoders_calls_by_default_and_not_with_a_null_budget():
     enc = _depth_encoder(_parts())
-    from falcon.trainer.config import ModelConfig
-
     budget = ModelConfig().encoder_chunk_mib
     assert enc.max_batch == max(1, int(budget * 2**20 // (enc.values_per_sample() * 4)))
     assert _depth_encoder(_parts(model__encoder_chunk_mib=None)).max_batch is None

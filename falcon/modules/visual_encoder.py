@@ -101,7 +101,7 @@ class _DepthEncoderBase(nn.Module):
         if self._values_per_sample is None:
             total = [0]
             hooks = [m.register_forward_hook(lambda mod, inp, out: total.__setitem__(0, total[0] + out.numel()))
-                     for m in self._net_modules() if not list(m.children())]
+                     for name, m in self.named_modules() if name != "pool" and not list(m.children())]
             param = next(self.parameters())
             try:
                 with torch.no_grad():
@@ -111,9 +111,6 @@ class _DepthEncoderBase(nn.Module):
                     h.remove()
             self._values_per_sample = total[0]
         return self._values_per_sample
-
-    def _net_modules(self):
-        return (m for name, m in self.named_modules() if name != "pool")
 
 
 class ResNetDepthEncoder(_DepthEncoderBase):
@@ -208,7 +205,9 @@ def set_encoder_precision(module: nn.Module, precision: str) -> int:
 
 
 def set_encoder_chunking(module: nn.Module, chunk_mib: float | None) -> list[int | None]:
-    """Caps each depth encoder's call inside ``module`` at ``chunk_mib`` MiB of feature maps (``model.encoder_chunk_mib``).
+    """Caps each depth encoder's call inside ``module`` at ``chunk_mib`` MiB of feature maps.
+
+    The config's ``model.encoder_chunk_mib``.
 
     An encoder takes at most ``floor(chunk_mib MiB / (values per sample × bytes per value of its precision))``
     samples (at least 1) a call; ``None`` lifts the cap. Set the precision first (bf16 halves the bytes).
@@ -222,7 +221,7 @@ def set_encoder_chunking(module: nn.Module, chunk_mib: float | None) -> list[int
             if chunk_mib is None:
                 m.max_batch = None
             else:
-                value_bytes = 4 if PRECISIONS[m.precision] is None else 2
+                value_bytes = (PRECISIONS[m.precision] or torch.float32).itemsize
                 m.max_batch = max(1, int(chunk_mib * 2**20 // (m.values_per_sample() * value_bytes)))
             caps.append(m.max_batch)
     return caps
