@@ -16,6 +16,10 @@ target), one torch thread:
   in pieces of at most that many MiB of feature maps (against one call), on
   ``falcon`` at 128² under bf16, where a minibatch's maps take gigabytes (at
   ``falcon_mini`` 64² the default budget holds a whole minibatch: one call);
+- ``model.segment_lstm``: the trunk's LSTM over a training minibatch as one
+  fused call per group of episode segments (against torchrl's packed
+  sequence, which PyTorch's CPU LSTM runs step by step), on ``tiny`` and
+  ``falcon_mini`` for a fresh policy's short episodes and a trained one's;
 - ``trainer.reuse_freed_memory``: glibc keeps freed blocks for reuse, against
   its default (every large block a fresh, zero-filled mmap). A process-wide
   setting, so the two sides run as two processes side by side, each timing
@@ -48,6 +52,7 @@ from benchmarks.common import table
 from falcon import keys
 from falcon.modules.actor_critic import build_policy
 from falcon.modules.aux_heads import SPM_HEADS, build_aux_heads
+from falcon.modules.recurrent_core import set_segment_lstm
 from falcon.modules.sequence_head import set_head_speed_paths, set_length_grouping
 from falcon.modules.visual_encoder import set_encoder_chunking, set_encoder_precision, set_encoder_speed_paths
 from falcon.trainer.config import ModelConfig
@@ -144,6 +149,27 @@ def _aux_rows(pairs: int) -> list[list[str]]:
     return rows
 
 
+SEGMENT_VARIANTS = ("tiny", "falcon_mini")  # the trunk LSTM's share of an update is largest on small encoders
+
+
+def _segment_lstm_rows(pairs: int) -> list[list[str]]:
+    b, t = ALLOC_SHAPE
+    rows = []
+    for variant in SEGMENT_VARIANTS:
+        torch.manual_seed(0)
+        net = build_policy(_obs_spec(SIZE), Categorical(4), variant)
+        for label, p_start in EPISODES:
+            g = torch.Generator().manual_seed(1)
+            td = _inputs(ALLOC_SHAPE, SIZE, g)
+            td.set(keys.IS_INIT, torch.rand(b, t, 1, generator=g) < p_start)
+            td[keys.IS_INIT][:, 0] = True
+            on_s, off_s = on_off(_forward_backward(net, td), lambda on: set_segment_lstm(net.network, on), pairs)
+            rows.append(_row("trunk LSTM in fused calls per segment group (against torchrl's packed sequence)",
+                             "model.segment_lstm", f"`{variant}`, fp32, {label}", f"fwd+bwd, {b}x{t} steps",
+                             b * t, on_s, off_s))
+    return rows
+
+
 CHUNK_VARIANT, CHUNK_SIZE = "falcon", 128  # where a minibatch's feature maps take gigabytes
 
 
@@ -220,7 +246,7 @@ def run(quick: bool) -> str:
     load_start = os.getloadavg()
     torch.set_num_threads(1)
     try:
-        rows = _encoder_rows(pairs) + _aux_rows(pairs) + _adam_rows(3 if quick else 5 * pairs)
+        rows = _encoder_rows(pairs) + _aux_rows(pairs) + _segment_lstm_rows(pairs) + _adam_rows(3 if quick else 5 * pairs)
         rows += _chunk_rows(chunk_pairs, (2, 128) if quick else ALLOC_SHAPE)  # (~30 s a full pass)
         rows += _allocator_rows(1 if quick else 5)
     finally:
@@ -236,7 +262,8 @@ def run(quick: bool) -> str:
          f"({pairs} pair(s) after a warm-up pair; the encoder-pieces row {chunk_pairs}); figures are medians of "
          "the process's CPU time, so other jobs on "
          "the machine slow neither side. `on vs off` = off time / on time (> 1: the path pays). Every path computes "
-         "the same function (tests/test_encoder_speedups.py, tests/test_speed_path_toggles.py); its config key "
+         "the same function (tests/test_encoder_speedups.py, tests/test_segment_lstm.py, "
+         "tests/test_speed_path_toggles.py); its config key "
          "switches it off. Aux segments: random episode starts at the given rate; off pads every segment to the "
          "batch's longest. The allocator row: two processes side by side (the setting is process-wide), medians "
          "over their passes after a warm-up pass. Machine load (1-minute load average, `uptime`): "

@@ -6,6 +6,7 @@ import torch
 from fake_socialnav_env import make_fake_env
 from trainer_helpers import tiny_config
 
+from falcon.modules.recurrent_core import RecurrentTrunk
 from falcon.modules.resnet import ChannelsLastMaxPool2d
 from falcon.modules.sequence_head import EpisodeSequenceHead, set_length_grouping
 from falcon.modules.small_map_conv import SmallMapConv2d
@@ -56,14 +57,15 @@ def _flags(parts):
     return ({m.dense for m in modules if isinstance(m, SmallMapConv2d)},
             {m.channels_last for m in modules if isinstance(m, ChannelsLastMaxPool2d)},
             {m.group_by_length for m in modules if isinstance(m, EpisodeSequenceHead)},
+            {m.segment_lstm for m in modules if isinstance(m, RecurrentTrunk)},
             bool(parts.optimizer.defaults["fused"]))
 
 
 def test_the_trainer_turns_each_path_on_by_default_and_off_by_its_key():
-    assert _flags(_parts()) == ({True}, {True}, {True}, True)
+    assert _flags(_parts()) == ({True}, {True}, {True}, {True}, True)
     off = _parts(model__small_map_convs=False, model__channels_last_pool=False, aux__group_by_length=False,
-                 trainer__fused_adam=False)
-    assert _flags(off) == ({False}, {False}, {False}, False)
+                 model__segment_lstm=False, trainer__fused_adam=False)
+    assert _flags(off) == ({False}, {False}, {False}, {False}, False)
 
 
 def _depth_encoder(parts):

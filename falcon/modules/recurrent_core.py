@@ -17,7 +17,11 @@ on ``(B,)`` tensordicts (collection; the hidden state is zeroed where
 ``is_init``) and whole ``(B, T)`` sequences inside
 ``torchrl.modules.set_recurrent_mode(True)`` (losses), where each sequence
 starts from the hidden state stored at its first step and restarts from the
-stored (primer-zeroed) state at every ``is_init`` inside it.
+stored (primer-zeroed) state at every ``is_init`` inside it. There the LSTM
+runs, by default, as one fused call per group of segments
+(:func:`~falcon.modules.segment_lstm.lstm_over_segments`, the
+``model.segment_lstm`` speed path, :func:`set_segment_lstm`) rather than
+torchrl's packed sequence; it computes the same latent, and writes only it.
 
 The LSTM's recurrent state lives under :data:`RECURRENT_STATE_H` /
 :data:`RECURRENT_STATE_C` (``(B, layers, hidden)``), written to
@@ -37,10 +41,12 @@ from torchrl.modules import LSTMModule
 from falcon import keys
 from falcon.errors import FalconInputError
 from falcon.modules.lidar_encoder import LidarEncoder
+from falcon.modules.segment_lstm import lstm_over_segments
 from falcon.modules.visual_encoder import make_depth_encoder
 from falcon.modules.variants import PolicyVariant
 
-__all__ = ["ObservationEncoder", "RecurrentTrunk", "RECURRENT_STATE_H", "RECURRENT_STATE_C", "TRUNK_FEATURES"]
+__all__ = ["ObservationEncoder", "RecurrentTrunk", "RECURRENT_STATE_H", "RECURRENT_STATE_C", "TRUNK_FEATURES",
+           "set_segment_lstm"]
 
 RECURRENT_STATE_H = "recurrent_state_h"  # (B, lstm_layers, hidden) LSTM h, input to this step
 RECURRENT_STATE_C = "recurrent_state_c"  # (B, lstm_layers, hidden) LSTM c, input to this step
@@ -144,6 +150,8 @@ class RecurrentTrunk(TensorDictModuleBase):
             elif "bias" in name:
                 nn.init.zeros_(param)
         self.hidden_size = variant.hidden_size
+        #: recurrent mode through lstm_over_segments (model.segment_lstm); off, torchrl's LSTMModule
+        self.segment_lstm = True
         self.in_keys = [*observations, keys.IS_INIT, RECURRENT_STATE_H, RECURRENT_STATE_C]
         self.out_keys = [keys.LATENT, ("next", RECURRENT_STATE_H), ("next", RECURRENT_STATE_C)]
 
@@ -154,6 +162,8 @@ class RecurrentTrunk(TensorDictModuleBase):
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         features = self.encoder_module.module(*(tensordict.get(k) for k in self.encoder_module.in_keys))
+        if self.segment_lstm and self.lstm.recurrent_mode:
+            return tensordict.set(keys.LATENT, self._sequence_latent(tensordict, features))
         # the LSTM module reshapes every entry it is given: hand it its own keys only, not the
         # whole env tensordict (depth and the privileged keys cost ~4 ms a step at B = 16 otherwise)
         sub = tensordict.select(*(k for k in self.lstm.in_keys if k != TRUNK_FEATURES), strict=False)
@@ -161,6 +171,32 @@ class RecurrentTrunk(TensorDictModuleBase):
         self.lstm(sub)
         return tensordict.update(sub.select(*self.lstm.out_keys))
 
+    def _sequence_latent(self, tensordict: TensorDictBase, features: torch.Tensor) -> torch.Tensor:
+        """The latent of ``(..., T)`` sequences, each episode segment from the state stored at its first step."""
+        if tensordict.ndim == 0:
+            raise ValueError("recurrent mode needs a tensordict with a time dim (its last batch dim)")
+        shape = tensordict.shape
+        steps = shape[-1]
+
+        def rows(t: torch.Tensor) -> torch.Tensor:  # (..., T, *F) -> (rows, T, *F)
+            return t.reshape(-1, steps, *t.shape[len(shape):])
+
+        states = []
+        for key in (RECURRENT_STATE_H, RECURRENT_STATE_C):
+            state = tensordict.get(key, None)
+            states.append(rows(state) if state is not None else features.new_zeros(
+                rows(features).shape[:2] + (self.lstm.lstm.num_layers, self.hidden_size)))
+        latent = lstm_over_segments(self.lstm.lstm, rows(features), rows(tensordict.get(keys.IS_INIT)), *states)
+        return latent.reshape(*shape, self.hidden_size)
+
     def make_primer(self):
         """A fresh ``TensorDictPrimer`` for the recurrent state (one per env it is appended to)."""
         return self.lstm.make_tensordict_primer()
+
+
+def set_segment_lstm(module: torch.nn.Module, on: bool) -> int:
+    """Sets ``segment_lstm`` (``model.segment_lstm``) of every :class:`RecurrentTrunk` inside ``module``; returns how many."""
+    trunks = [m for m in module.modules() if isinstance(m, RecurrentTrunk)]
+    for m in trunks:
+        m.segment_lstm = bool(on)
+    return len(trunks)

@@ -117,6 +117,7 @@ def build_loss(net, aux: dict, t, beta_aux: float):
 def build_training(cfg: TrainConfig, env_factory: EnvFactory | None = None) -> TrainingParts:
     """Builds env, networks, aux heads, loss and optimizer (the config is assumed validated)."""
     from falcon.modules.actor_critic import build_policy
+    from falcon.modules.recurrent_core import set_segment_lstm
     from falcon.modules.sequence_head import set_head_speed_paths
     from falcon.modules.visual_encoder import set_encoder_chunking, set_encoder_precision, set_encoder_speed_paths
 
@@ -127,6 +128,7 @@ def build_training(cfg: TrainConfig, env_factory: EnvFactory | None = None) -> T
     set_encoder_speed_paths(net.network, small_map_convs=cfg.model.small_map_convs,
                             channels_last_pool=cfg.model.channels_last_pool)
     set_encoder_chunking(net.network, cfg.model.encoder_chunk_mib)  # (after the precision: bf16 halves the bytes)
+    set_segment_lstm(net.network, cfg.model.segment_lstm)
     env = with_policy_transforms(env, net)
     log.info("policy %s: %.2f M parameters", net.variant.name, sum(p.numel() for p in net.parameters()) / 1e6)
     aux_heads, aux = build_aux(cfg, env, net.variant.hidden_size)
