@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import pytest
+import torch
 from env_fixtures import episode, room_config, room_world
 from policy_specs import single_thread  # noqa: F401 (autouse fixture)
 
@@ -52,6 +53,22 @@ def test_the_start_and_astar_are_scored_on_the_same_episodes_as_the_trained_poli
     assert rows["start"]["num_steps"] == pytest.approx(sum(r["num_steps"] for r in alone) / 4)
     table = format_summary(summary)
     assert "| start (init_from) | 4 |" in table and "| A* | 4 | 100.0 |" in table
+
+
+def test_each_row_draws_its_sampled_actions_from_the_seed_not_from_the_rows_before_it(tmp_path):
+    env = room_factory(room_config(num_envs=1), None, 0)
+    start = tmp_path / "start.pt"
+    save_policy_checkpoint(start, build_policy(env.observation_spec, env.action_spec, "tiny", hidden_size=16))
+    cfg = _cfg(str(start), ["start"])
+    cfg.trainer.validation.deterministic = False  # sampled actions: each draw comes from torch's global RNG
+    rows = PPOTrainer(cfg, tmp_path / "run", env_factory=room_factory).train()["validation"]
+
+    val = room_factory(room_config(num_envs=2, max_steps=30, humans=False), None, 0)
+    net = build_policy_from_checkpoint(start, val.observation_spec, val.action_spec)
+    torch.manual_seed(cfg.seed)
+    alone = evaluate(with_policy_transforms(val, net), net.policy, 4, progress=False, actions="sampled").records
+    assert rows["start"]["num_steps"] == pytest.approx(sum(r["num_steps"] for r in alone) / 4)
+    assert rows["start"]["success"] == pytest.approx(sum(r["success"] for r in alone) / 4)
 
 
 @pytest.mark.parametrize(("init_from", "baselines", "message"), [

@@ -79,7 +79,11 @@ def _comparison_policy(name: str, env, trainer):
 
 
 def validate(trainer) -> dict[str, dict[str, float]]:
-    """Scores the trained policy (and a random one, and ``validation.baselines``) on the same episodes; {} when disabled."""
+    """Scores the trained policy (and a random one, and ``validation.baselines``) on the same episodes; {} when disabled.
+
+    Every row draws its sampled actions from torch's RNG seeded with ``cfg.seed`` (the training RNG's
+    state is restored after), so each row is the same whichever rows ran before it.
+    """
     from falcon.trainer.build import build_env, with_policy_transforms
 
     cfg = trainer.cfg
@@ -106,8 +110,12 @@ def validate(trainer) -> dict[str, dict[str, float]]:
         was_training = trainer.net.network.training
         trainer.net.network.eval()
         try:
-            results[name] = score_policy(env, policy, v.episodes, deterministic=v.deterministic,
-                                         progress=cfg.logger.progress_bar, desc=f"val {name}")
+            # each row's sampled actions from the same stream, seeded by cfg.seed: a row's numbers do not
+            # depend on how many draws the rows before it made (the trained policy's episodes)
+            with torch.random.fork_rng(devices=[torch.cuda.current_device()] if device.type == "cuda" else []):
+                torch.manual_seed(cfg.seed)
+                results[name] = score_policy(env, policy, v.episodes, deterministic=v.deterministic,
+                                             progress=cfg.logger.progress_bar, desc=f"val {name}")
         finally:
             trainer.net.network.train(was_training)
             env.close()
