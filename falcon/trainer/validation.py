@@ -110,8 +110,6 @@ def validate(trainer) -> dict[str, dict[str, float]]:
         was_training = trainer.net.network.training
         trainer.net.network.eval()
         try:
-            # each row's sampled actions from the same stream, seeded by cfg.seed: a row's numbers do not
-            # depend on how many draws the rows before it made (the trained policy's episodes)
             with torch.random.fork_rng(devices=[torch.cuda.current_device()] if device.type == "cuda" else []):
                 torch.manual_seed(cfg.seed)
                 results[name] = score_policy(env, policy, v.episodes, deterministic=v.deterministic,
