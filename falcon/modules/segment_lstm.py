@@ -46,17 +46,7 @@ def lstm_over_segments(lstm: nn.LSTM, x: torch.Tensor, is_init: torch.Tensor, h:
     seg = EpisodeSegments.from_is_init(is_init)
     first = (seg.position == 0).reshape(-1)  # each segment's first step, in segment order (row-major)
     h_first, c_first = h.flatten(0, 1)[first], c.flatten(0, 1)[first]  # (N, layers, hidden)
-    groups = seg.by_length()
-    if len(groups) <= 1:
-        return seg.unpad(_run(lstm, seg.pad(x), h_first, c_first))
-    flat, segment = x.flatten(0, 1), seg.segment.reshape(-1)
-    outputs, order = [], []
-    for steps, group in groups:
-        members = segment[steps[first[steps]]]  # the group's segments, ascending: the group's own order
-        outputs.append(group.unpad(_run(lstm, group.pad(flat[steps]), h_first[members], c_first[members])))
-        order.append(steps)
-    out = torch.cat(outputs)
-    return out.new_empty(out.shape).index_copy(0, torch.cat(order), out).unflatten(0, x.shape[:2])
+    return seg.map_padded(x, lambda padded, group, ids: _run(lstm, padded, h_first[ids], c_first[ids]))
 
 
 def _run(lstm: nn.LSTM, padded: torch.Tensor, h: torch.Tensor, c: torch.Tensor) -> torch.Tensor:

@@ -102,6 +102,27 @@ class EpisodeSegments:
             groups.append((steps, group))
         return groups
 
+    def map_padded(self, x: torch.Tensor, fn, by_length: bool = True) -> torch.Tensor:
+        """``fn`` over the end-padded segments of ``(B, T, *F)`` ``x``; its outputs back in ``(B, T, *G)`` layout.
+
+        ``fn(padded, segments, ids)`` gets an ``(N_k, L_k, *F)`` layout, its
+        :class:`EpisodeSegments` and the ``(N_k,)`` ids of those segments in this
+        batch's numbering, and returns ``(N_k, L_k, *G)``, each segment's outputs at
+        its own steps. With ``by_length`` it runs once per length group
+        (:meth:`by_length`), else once over every segment padded to the longest.
+        """
+        groups = self.by_length() if by_length else []
+        if len(groups) <= 1:
+            return self.unpad(fn(self.pad(x), self, torch.arange(self.num_segments, device=x.device)))
+        flat, segment = x.flatten(0, 1), self.segment.reshape(-1)
+        first = (self.position == 0).reshape(-1)
+        outputs, order = [], []
+        for steps, group in groups:  # each group padded to its own longest segment; steps back in order after
+            outputs.append(group.unpad(fn(group.pad(flat[steps]), group, segment[steps[first[steps]]])))
+            order.append(steps)
+        out = torch.cat(outputs)
+        return out.new_empty(out.shape).index_copy(0, torch.cat(order), out).unflatten(0, x.shape[:2])
+
     def pad(self, x: torch.Tensor) -> torch.Tensor:
         """``(B, T, *F)`` (or ``(S, *F)`` for 1-D ``segment``) -> ``(N, L, *F)``, zeros after each segment's end."""
         out = x.new_zeros(self.num_segments, self.max_length, *x.shape[self.segment.dim():])

@@ -135,13 +135,7 @@ class EpisodeSequenceHead(nn.Module):
 
     def _segment_lstm(self, x: torch.Tensor, seg: EpisodeSegments) -> torch.Tensor:
         """The LSTM over ``x`` ``(B, T, F)`` as padded segments (in length groups) -> ``(B, T, width)``."""
-        groups = seg.by_length() if self.group_by_length else []
-        if len(groups) <= 1:
-            return seg.unpad(self._padded_lstm(seg.pad(x), seg))
-        flat = x.flatten(0, 1)  # each length group padded to its own longest segment; steps back in order
-        order = torch.cat([steps for steps, _ in groups])
-        outputs = torch.cat([group.unpad(self._padded_lstm(group.pad(flat[steps]), group)) for steps, group in groups])
-        return outputs.new_empty(outputs.shape).index_copy(0, order, outputs).unflatten(0, x.shape[:2])
+        return seg.map_padded(x, lambda padded, group, ids: self._padded_lstm(padded, group), self.group_by_length)
 
     def _padded_lstm(self, padded: torch.Tensor, seg: EpisodeSegments) -> torch.Tensor:
         """The LSTM over ``(N, L, F)`` end-padded segments, each from a zero state."""
