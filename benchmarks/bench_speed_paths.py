@@ -9,6 +9,9 @@ target), one torch thread:
 - ``model.small_map_convs``: the ResNet convs on ≤ 4-cell maps as one dense GEMM;
 - ``model.channels_last_pool``: the stem max-pool in channels-last memory;
 - ``model.precision``: the depth encoder under bf16 autocast (against fp32);
+- ``model.channels_last_cnn``: the ``tiny`` policy's small CNN in
+  channels-last memory (against NCHW), for a collection step and a training
+  minibatch;
 - ``aux.group_by_length``: the aux heads' episode segments run in groups of
   similar length (against every segment padded to the batch's longest), for a
   fresh policy's short episodes and for a trained policy's longer ones;
@@ -149,6 +152,22 @@ def _aux_rows(pairs: int) -> list[list[str]]:
     return rows
 
 
+CNN_VARIANT = "tiny"  # the small CNN encoder's variant
+
+
+def _cnn_rows(pairs: int) -> list[list[str]]:
+    torch.manual_seed(0)
+    net = build_policy(_obs_spec(SIZE), Categorical(4), CNN_VARIANT)
+    g = torch.Generator().manual_seed(0)
+    b, t = ALLOC_SHAPE
+    passes = ((f"forward, batch {STEP_BATCH}", STEP_BATCH, _forward(net, _inputs((STEP_BATCH,), SIZE, g))),
+              (f"fwd+bwd, {b}x{t} steps", b * t, _forward_backward(net, _inputs(ALLOC_SHAPE, SIZE, g))))
+    return [_row("small CNN in channels-last memory (against NCHW)", "model.channels_last_cnn",
+                 f"`{CNN_VARIANT}`, fp32", work, units,
+                 *on_off(fn, lambda on: set_encoder_speed_paths(net.network, channels_last_cnn=on), pairs))
+            for work, units, fn in passes]
+
+
 SEGMENT_VARIANTS = ("tiny", "falcon_mini")  # the trunk LSTM's share of an update is largest on small encoders
 
 
@@ -246,7 +265,8 @@ def run(quick: bool) -> str:
     load_start = os.getloadavg()
     torch.set_num_threads(1)
     try:
-        rows = _encoder_rows(pairs) + _aux_rows(pairs) + _segment_lstm_rows(pairs) + _adam_rows(3 if quick else 5 * pairs)
+        rows = _encoder_rows(pairs) + _cnn_rows(3 * pairs) + _aux_rows(pairs) + _segment_lstm_rows(pairs)
+        rows += _adam_rows(3 if quick else 5 * pairs)
         rows += _chunk_rows(chunk_pairs, (2, 128) if quick else ALLOC_SHAPE)  # (~30 s a full pass)
         rows += _allocator_rows(1 if quick else 5)
     finally:

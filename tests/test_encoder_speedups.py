@@ -1,5 +1,5 @@
-"""The encoder's speed paths compute the same function: dense small-map convs, channels-last max-pool, bf16 autocast,
-a large batch in pieces.
+"""The encoder's speed paths compute the same function: dense small-map convs, channels-last max-pool, the small CNN
+in channels-last memory, bf16 autocast, a large batch in pieces.
 
 Each is switched off by its config key through ``set_encoder_speed_paths`` / ``set_encoder_precision`` /
 ``set_encoder_chunking``.
@@ -21,6 +21,7 @@ from falcon.modules.visual_encoder import (
     set_encoder_chunking,
     set_encoder_precision,
     set_encoder_speed_paths,
+    to_channels_last,
 )
 
 CASES = [  # (in, out, kernel, stride, padding, input side, bias)
@@ -270,3 +271,33 @@ def test_the_cap_counts_the_precisions_bytes_and_refuses_a_non_positive_budget()
     for bad in (0, -1.0):
         with pytest.raises(FalconInputError, match="model.encoder_chunk_mib"):
             set_encoder_chunking(enc, bad)
+
+
+@pytest.mark.parametrize("side", [64, 16])  # CNN_LAYERS, and CNN_LAYERS_SMALL under 36 pixels
+def test_the_channels_last_cnn_computes_the_nchw_values_and_gradients(side):
+    torch.manual_seed(0)
+    enc = SimpleCNNDepthEncoder(1, side, side, hidden_size=16)
+    depth = torch.rand(3, 5, 1, side, side)  # (B, T, C, h, w)
+    strides = []
+    hook = enc.convs[0].register_forward_hook(lambda m, inp, out: strides.append((inp[0].stride(1), out.stride(1))))
+    try:
+        y = enc(depth)
+        grads = torch.autograd.grad(y.square().sum(), list(enc.parameters()))
+        assert set_encoder_speed_paths(enc, channels_last_cnn=False) == 1
+        y_ref = enc(depth)
+        grads_ref = torch.autograd.grad(y_ref.square().sum(), list(enc.parameters()))
+    finally:
+        hook.remove()
+    (_, oh, ow) = enc.convs[0](torch.zeros(1, 1, side, side)).shape[1:]
+    assert strides == [(1, 1), (side * side, oh * ow)]  # on: channels-last in and out; off: NCHW
+    torch.testing.assert_close(y, y_ref, atol=1e-6, rtol=1e-5)
+    for a, b in zip(grads, grads_ref, strict=True):
+        torch.testing.assert_close(a, b, atol=1e-5, rtol=1e-4)
+
+
+@pytest.mark.parametrize("channels", [1, 3])
+def test_to_channels_last_sets_the_strides_even_for_one_channel(channels):
+    x = torch.randn(2, channels, 5, 4)
+    assert x.contiguous(memory_format=torch.channels_last).stride(1) == (1 if channels > 1 else 20)  # the ambiguity
+    y = to_channels_last(x)
+    assert y.stride() == (channels * 20, 1, 4 * channels, channels) and torch.equal(y, x)

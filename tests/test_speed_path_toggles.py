@@ -10,7 +10,7 @@ from falcon.modules.recurrent_core import RecurrentTrunk
 from falcon.modules.resnet import ChannelsLastMaxPool2d
 from falcon.modules.sequence_head import EpisodeSequenceHead, set_length_grouping
 from falcon.modules.small_map_conv import SmallMapConv2d
-from falcon.modules.visual_encoder import ResNetDepthEncoder
+from falcon.modules.visual_encoder import ResNetDepthEncoder, SimpleCNNDepthEncoder
 from falcon.trainer.build import build_training
 from falcon.trainer.config import ModelConfig
 
@@ -79,3 +79,16 @@ def test_the_trainer_caps_the_encoders_calls_by_default_and_not_with_a_null_budg
     assert enc.max_batch == max(1, int(budget * 2**20 // (enc.values_per_sample() * 4)))
     assert _depth_encoder(_parts(model__encoder_chunk_mib=None)).max_batch is None
     assert _depth_encoder(_parts(model__encoder_chunk_mib=0.01)).max_batch < enc.max_batch
+
+
+def test_the_trainer_runs_the_small_cnn_channels_last_by_default_and_not_with_its_key_off():
+    def flag(**changes):
+        cfg = tiny_config("speed")
+        for key, value in changes.items():
+            setattr(cfg.model, key, value)
+        (enc,) = [m for m in build_training(cfg, make_fake_env).net.network.modules()
+                  if isinstance(m, SimpleCNNDepthEncoder)]
+        return enc.channels_last
+
+    assert flag() is True
+    assert flag(channels_last_cnn=False) is False

@@ -157,10 +157,11 @@ def _random_segments(seed: int, rows: int, steps: int, p_start: float):
 @pytest.mark.parametrize("seed", range(5))
 def test_segments_roundtrip(seed):
     is_init, seg, x = _random_segments(seed, 4, 9, 0.3)
-    torch.testing.assert_close(seg.unpad(seg.pad(x)), x)
+    groups = seg.groups(by_length=False)
+    torch.testing.assert_close(groups.unpad(groups.pad(x)), x)
     assert int(seg.lengths.sum()) == 4 * 9
     assert seg.num_segments == int(is_init[:, 1:].sum()) + 4
-    assert bool(seg.valid().sum() == 4 * 9)
+    assert int((groups.gather < 4 * 9).sum()) == 4 * 9  # real slots; the rest is padding
     # two steps share a segment exactly when they are in the same row and no episode starts between them
     same = seg.segment[:, :, None] == seg.segment[:, None, :]
     starts = is_init.clone()
@@ -194,12 +195,13 @@ def test_sequence_head_lstm_matches_torch_lstm_per_episode(bidirectional, layers
     is_init = torch.zeros(3, 9, dtype=torch.bool)
     is_init[0, 4] = is_init[1, 1] = is_init[1, 7] = True  # segments of 4+5, 1+6+2 and 9 steps
     seg = EpisodeSegments.from_is_init(is_init)
-    padded = seg.pad(x)
-    got = head._bidirectional(padded, seg) if bidirectional else head.lstm(padded)[0]
+    (padded,) = seg.groups(by_length=False).pad(x)
+    got = head._bidirectional(padded, seg.lengths) if bidirectional else head.lstm(padded)[0]
     for n, length in enumerate(seg.lengths.tolist()):
         ref = head.lstm(padded[n:n + 1, :length])[0][0]  # the segment alone, no padding
         assert torch.allclose(got[n, :length], ref, atol=1e-6), (n, length)
-    weights = torch.randn_like(got) * seg.valid()[..., None]
+    valid = torch.arange(padded.shape[1])[None, :] < seg.lengths[:, None]
+    weights = torch.randn_like(got) * valid[..., None]
     (g_got,) = torch.autograd.grad((got * weights).sum(), [head.lstm.weight_hh_l0])
     ref_total = sum((head.lstm(padded[n:n + 1, :k])[0][0] * weights[n, :k]).sum()
                     for n, k in enumerate(seg.lengths.tolist()))
@@ -209,16 +211,27 @@ def test_sequence_head_lstm_matches_torch_lstm_per_episode(bidirectional, layers
 
 
 @pytest.mark.parametrize("seed", range(4))
-def test_segments_by_length_cover_every_step_once_with_bounded_padding(seed):
+@pytest.mark.parametrize("by_length", [True, False])
+def test_padded_groups_cover_every_step_once_with_bounded_padding(seed, by_length):
     _, seg, x = _random_segments(seed, 5, 40, 0.25)
-    flat = x.flatten(0, 1)
-    groups = seg.by_length()
-    steps = torch.cat([s for s, _ in groups])
-    assert torch.equal(steps.sort().values, torch.arange(5 * 40))  # every step in exactly one group
-    for s, group in groups:
-        assert group.max_length < 2 * int(group.lengths.min()) or group.max_length == 1
-        assert int(group.lengths.sum()) == len(s) == int(group.valid().sum())
-        torch.testing.assert_close(group.unpad(group.pad(flat[s])), flat[s])
+    groups = seg.groups(by_length)
+    real = groups.gather[groups.gather < 5 * 40]
+    assert torch.equal(real.sort().values, torch.arange(5 * 40))  # every step in exactly one padded slot
+    assert torch.equal(groups.gather[groups.scatter], torch.arange(5 * 40))  # and the scatter finds it there
+    assert torch.equal(torch.cat(groups.ids).sort().values, torch.arange(seg.num_segments))
+    padded = groups.pad(x)
+    for part, (n, length), lengths, ids in zip(padded, groups.shapes, groups.lengths, groups.ids, strict=True):
+        assert part.shape == (n, length, 3) and torch.equal(lengths, seg.lengths[ids])
+        if by_length:
+            assert length < 2 * int(lengths.min()) or length == 1
+        for row, k in zip(part, lengths.tolist(), strict=True):
+            assert not row[k:].any()  # zeros after the segment's end
+    assert len(padded) == 1 or by_length
+    torch.testing.assert_close(groups.unpad(padded), x)
+    # each segment's padded row holds its own steps in order
+    for part, lengths, ids in zip(padded, groups.lengths, groups.ids, strict=True):
+        for row, k, s in zip(part, lengths.tolist(), ids.tolist(), strict=True):
+            torch.testing.assert_close(row[:k], x[seg.segment == s])
 
 
 @pytest.mark.parametrize("bidirectional", [False, True])
@@ -234,7 +247,7 @@ def test_sequence_head_length_groups_equal_one_padded_batch(bidirectional):
     is_init = torch.rand(4, 30) < 0.3
     is_init[0, 1:] = False  # one 30-step episode beside many short ones
     seg = EpisodeSegments.from_is_init(is_init)
-    assert len(seg.by_length()) > 2
+    assert len(seg.groups().shapes) > 2
     got = head(x, is_init)
     head.group_by_length = False
     ref = head(x, is_init)  # one group, padded to the longest segment

@@ -46,7 +46,7 @@ def lstm_over_segments(lstm: nn.LSTM, x: torch.Tensor, is_init: torch.Tensor, h:
     seg = EpisodeSegments.from_is_init(is_init)
     first = (seg.position == 0).reshape(-1)  # each segment's first step, in segment order (row-major)
     h_first, c_first = h.flatten(0, 1)[first], c.flatten(0, 1)[first]  # (N, layers, hidden)
-    return seg.map_padded(x, lambda padded, group, ids: _run(lstm, padded, h_first[ids], c_first[ids]))
+    return seg.map_padded(x, lambda padded, lengths, ids: _run(lstm, padded, h_first[ids], c_first[ids]))
 
 
 def _run(lstm: nn.LSTM, padded: torch.Tensor, h: torch.Tensor, c: torch.Tensor) -> torch.Tensor:

@@ -15,9 +15,12 @@ the longest segment rather than to T.)
 >>> seg.lengths.tolist(), seg.num_segments, seg.max_length
 ([2, 3, 4, 1], 4, 4)
 >>> x = torch.arange(10.0).reshape(2, 5, 1)
->>> seg.pad(x)[..., 0].tolist()
+>>> groups = seg.groups(by_length=False)  # one group: every segment padded to the longest
+>>> groups.pad(x)[0][..., 0].tolist()
 [[0.0, 1.0, 0.0, 0.0], [2.0, 3.0, 4.0, 0.0], [5.0, 6.0, 7.0, 8.0], [9.0, 0.0, 0.0, 0.0]]
->>> torch.equal(seg.unpad(seg.pad(x)), x)
+>>> [tuple(p.shape) for p in seg.groups().pad(x)]  # by length: 1 step, 2, 3-4
+[(1, 1, 1), (1, 2, 1), (2, 4, 1)]
+>>> torch.equal(groups.unpad(groups.pad(x)), x)
 True
 """
 
@@ -27,7 +30,7 @@ from dataclasses import dataclass
 
 import torch
 
-__all__ = ["EpisodeRows", "EpisodeSegments"]
+__all__ = ["EpisodeRows", "EpisodeSegments", "PaddedGroups"]
 
 
 def episode_starts(is_init: torch.Tensor) -> torch.Tensor:
@@ -74,68 +77,86 @@ class EpisodeSegments:
         lengths = torch.bincount(segment.reshape(-1), minlength=num_segments).cpu()
         return cls(segment, position, lengths, num_segments, int(lengths.max()))
 
-    def by_length(self) -> list[tuple[torch.Tensor, EpisodeSegments]]:
-        """The segments in groups of similar length: ``[(steps, group), ...]``, shortest group first.
+    def groups(self, by_length: bool = True) -> PaddedGroups:
+        """The segments end-padded in groups of similar length (:class:`PaddedGroups`); ``by_length=False``: one group.
 
         Group ``k`` holds the segments of ``2^(k-1) < length <= 2^k`` steps, so
         padding a group to its own longest segment at most doubles its steps
         (padding every segment to the longest one of the batch can cost far
         more: a fresh policy's episodes last a few steps, beside a few long ones).
-        ``steps`` are the group's flat step indices into ``B·T`` (row-major);
-        ``group`` is an :class:`EpisodeSegments` over those steps alone
-        (``segment``/``position`` 1-D, segments renumbered from 0), so
-        ``group.pad(x.flatten(0, 1)[steps])`` is its ``(N_k, L_k, *F)`` layout.
         """
-        bucket = torch.ceil(torch.log2(self.lengths.double())).long()  # (N,) on CPU; length 1 -> 0
-        segment = self.segment.reshape(-1)
-        position = self.position.reshape(-1)
-        step_bucket = bucket.to(segment.device)[segment]
-        groups = []
+        bucket = torch.ceil(torch.log2(self.lengths.double())).long() if by_length else \
+            torch.zeros_like(self.lengths)  # (N,) on CPU; length 1 -> 0
+        device = self.segment.device
+        start = (self.position.reshape(-1) == 0).nonzero().squeeze(1)  # (N,) first flat step, in segment order
+        sentinel = self.segment.numel()  # the zero row appended to the flat steps
+        base = torch.empty(self.num_segments, dtype=torch.long)  # each segment's first slot in the padded buffer
+        gathers, shapes, lengths, ids, offset = [], [], [], [], 0
         for k in torch.unique(bucket).tolist():
-            members = (bucket == k).nonzero().squeeze(1)  # segment ids in this group, ascending
-            renumber = torch.full((self.num_segments,), -1, dtype=torch.long)
-            renumber[members] = torch.arange(len(members))
-            steps = (step_bucket == k).nonzero().squeeze(1)
-            lengths = self.lengths[members]
-            group = EpisodeSegments(renumber.to(segment.device)[segment[steps]], position[steps], lengths,
-                                    len(members), int(lengths.max()))
-            groups.append((steps, group))
-        return groups
+            members = (bucket == k).nonzero().squeeze(1)  # segment ids, ascending
+            group_lengths = self.lengths[members]
+            n, length = len(members), int(group_lengths.max())
+            base[members] = offset + torch.arange(n) * length
+            members = members.to(device)
+            steps = torch.arange(length, device=device)
+            gathers.append(torch.where(steps[None, :] < group_lengths.to(device)[:, None],
+                                       start[members][:, None] + steps[None, :], sentinel).reshape(-1))
+            shapes.append((n, length))
+            lengths.append(group_lengths)
+            ids.append(members)
+            offset += n * length
+        scatter = base.to(device)[self.segment.reshape(-1)] + self.position.reshape(-1)
+        return PaddedGroups(torch.cat(gathers), scatter, tuple(self.segment.shape), shapes, lengths, ids)
 
     def map_padded(self, x: torch.Tensor, fn, by_length: bool = True) -> torch.Tensor:
         """``fn`` over the end-padded segments of ``(B, T, *F)`` ``x``; its outputs back in ``(B, T, *G)`` layout.
 
-        ``fn(padded, segments, ids)`` gets an ``(N_k, L_k, *F)`` layout, its
-        :class:`EpisodeSegments` and the ``(N_k,)`` ids of those segments in this
+        ``fn(padded, lengths, ids)`` gets an ``(N_k, L_k, *F)`` layout, its
+        segments' ``(N_k,)`` lengths (on CPU) and their ``(N_k,)`` ids in this
         batch's numbering, and returns ``(N_k, L_k, *G)``, each segment's outputs at
         its own steps. With ``by_length`` it runs once per length group
-        (:meth:`by_length`), else once over every segment padded to the longest.
+        (:meth:`groups`), else once over every segment padded to the longest.
         """
-        groups = self.by_length() if by_length else []
-        if len(groups) <= 1:
-            return self.unpad(fn(self.pad(x), self, torch.arange(self.num_segments, device=x.device)))
-        flat, segment = x.flatten(0, 1), self.segment.reshape(-1)
-        first = (self.position == 0).reshape(-1)
-        outputs, order = [], []
-        for steps, group in groups:  # each group padded to its own longest segment; steps back in order after
-            outputs.append(group.unpad(fn(group.pad(flat[steps]), group, segment[steps[first[steps]]])))
-            order.append(steps)
-        out = torch.cat(outputs)
-        return out.new_empty(out.shape).index_copy(0, torch.cat(order), out).unflatten(0, x.shape[:2])
+        groups = self.groups(by_length)
+        return groups.unpad([fn(padded, lengths, ids) for padded, lengths, ids
+                             in zip(groups.pad(x), groups.lengths, groups.ids, strict=True)])
 
-    def pad(self, x: torch.Tensor) -> torch.Tensor:
-        """``(B, T, *F)`` (or ``(S, *F)`` for 1-D ``segment``) -> ``(N, L, *F)``, zeros after each segment's end."""
-        out = x.new_zeros(self.num_segments, self.max_length, *x.shape[self.segment.dim():])
-        return out.index_put((self.segment, self.position), x)
 
-    def unpad(self, y: torch.Tensor) -> torch.Tensor:
-        """``(N, L, *F)`` -> ``(B, T, *F)``, the inverse of :meth:`pad`."""
-        return y[self.segment, self.position]
+@dataclass
+class PaddedGroups:
+    """Groups of end-padded episode segments, one after another in one flat buffer (:meth:`EpisodeSegments.groups`).
 
-    def valid(self) -> torch.Tensor:
-        """``(N, L)`` bool, True on real steps, False on padding."""
-        steps = torch.arange(self.max_length, device=self.segment.device)
-        return steps[None, :] < self.lengths.to(self.segment.device)[:, None]
+    One gather lays every group out and one gather puts the outputs back, so
+    the cost does not grow with a copy per group and direction.
+
+    Attributes:
+        gather: ``(P,)`` int64, the flat step (row-major over ``B·T``) of each padded slot; ``B·T`` on padding.
+        scatter: ``(B·T,)`` int64, the padded slot of each step.
+        shape: ``(B, T)``.
+        shapes: ``(N_k, L_k)`` per group, shortest segments first.
+        lengths: ``(N_k,)`` int64 steps per segment of each group (on CPU).
+        ids: ``(N_k,)`` int64 ids of each group's segments in the batch's numbering.
+    """
+
+    gather: torch.Tensor
+    scatter: torch.Tensor
+    shape: tuple[int, int]
+    shapes: list[tuple[int, int]]
+    lengths: list[torch.Tensor]
+    ids: list[torch.Tensor]
+
+    def pad(self, x: torch.Tensor) -> list[torch.Tensor]:
+        """``(B, T, *F)`` -> one ``(N_k, L_k, *F)`` tensor per group, zeros after each segment's end."""
+        flat = x.reshape(-1, *x.shape[2:])
+        flat = torch.cat([flat, flat.new_zeros(1, *flat.shape[1:])])[self.gather]
+        sizes = [n * length for n, length in self.shapes]
+        return [part.view(n, length, *part.shape[1:])
+                for part, (n, length) in zip(flat.split(sizes), self.shapes, strict=True)]
+
+    def unpad(self, outputs: list[torch.Tensor]) -> torch.Tensor:
+        """One ``(N_k, L_k, *G)`` output per group -> ``(B, T, *G)``, the inverse of :meth:`pad`."""
+        flat = torch.cat([y.reshape(-1, *y.shape[2:]) for y in outputs])
+        return flat[self.scatter].unflatten(0, self.shape)
 
 
 @dataclass

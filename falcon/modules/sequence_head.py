@@ -20,7 +20,7 @@ Every auxiliary head (count, position, trajectory, risk, compass) is one
      bidirectional LSTM runs as ``nn.LSTM`` itself, its reverse direction
      reset at each episode end likewise;
    - padded segments (off): each row cut into episode segments at ``is_init``,
-     padded at their end, grouped by length (``EpisodeSegments.by_length``,
+     padded at their end, grouped by length (``EpisodeSegments.groups``,
      ``aux.group_by_length``, :func:`set_length_grouping`; on/off in
      BENCHMARKS.md "Speed paths"; off: every segment padded to the batch's
      longest). A bidirectional LSTM's reverse direction runs forward over
@@ -135,16 +135,16 @@ class EpisodeSequenceHead(nn.Module):
 
     def _segment_lstm(self, x: torch.Tensor, seg: EpisodeSegments) -> torch.Tensor:
         """The LSTM over ``x`` ``(B, T, F)`` as padded segments (in length groups) -> ``(B, T, width)``."""
-        return seg.map_padded(x, lambda padded, group, ids: self._padded_lstm(padded, group), self.group_by_length)
+        return seg.map_padded(x, lambda padded, lengths, ids: self._padded_lstm(padded, lengths), self.group_by_length)
 
-    def _padded_lstm(self, padded: torch.Tensor, seg: EpisodeSegments) -> torch.Tensor:
-        """The LSTM over ``(N, L, F)`` end-padded segments, each from a zero state."""
-        return self._bidirectional(padded, seg) if self.lstm.bidirectional else self.lstm(padded)[0]
+    def _padded_lstm(self, padded: torch.Tensor, lengths: torch.Tensor) -> torch.Tensor:
+        """The LSTM over ``(N, L, F)`` end-padded segments of ``(N,)`` ``lengths``, each from a zero state."""
+        return self._bidirectional(padded, lengths) if self.lstm.bidirectional else self.lstm(padded)[0]
 
-    def _bidirectional(self, padded: torch.Tensor, seg: EpisodeSegments) -> torch.Tensor:
+    def _bidirectional(self, padded: torch.Tensor, lengths: torch.Tensor) -> torch.Tensor:
         """The bidirectional stacked LSTM over end-padded segments, each direction from a zero state at its episode end."""
-        steps = torch.arange(seg.max_length, device=padded.device)
-        lengths = seg.lengths.to(padded.device)[:, None]
+        steps = torch.arange(padded.shape[1], device=padded.device)
+        lengths = lengths.to(padded.device)[:, None]
         flip = torch.where(steps[None, :] < lengths, lengths - 1 - steps[None, :], steps[None, :])  # (N, L), an involution
         h = padded
         for layer, runner in enumerate(self._layer_runners):

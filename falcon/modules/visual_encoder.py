@@ -24,7 +24,12 @@ output map has at most 4 cells run as one dense GEMM
 (:mod:`falcon.modules.small_map_conv`, ``model.small_map_convs``; the last
 stage at 64² depth), its stem max-pool runs in channels-last memory
 (:class:`~falcon.modules.resnet.ChannelsLastMaxPool2d`,
-``model.channels_last_pool``), both switched by :func:`set_encoder_speed_paths`;
+``model.channels_last_pool``), the small CNN's convs run in channels-last
+memory on the CPU (``SimpleCNNDepthEncoder.channels_last``,
+``model.channels_last_cnn``: oneDNN's NCHW convolution re-lays its input out
+in the backward; one channel of depth is ambiguous between the two layouts,
+so the input's strides are set explicitly), all switched by
+:func:`set_encoder_speed_paths`;
 and :func:`set_encoder_precision` with ``"bf16"`` (``model.precision``) runs
 the encoder's convs and matmuls under bfloat16 autocast (fp32 weights and
 output; its rows ``model.precision=bf16`` there). :func:`set_encoder_chunking`
@@ -47,7 +52,7 @@ from falcon.modules.small_map_conv import SmallMapConv2d, use_small_map_convs
 from falcon.modules.variants import PolicyVariant
 
 __all__ = ["ResNetDepthEncoder", "SimpleCNNDepthEncoder", "make_depth_encoder", "set_encoder_precision",
-           "set_encoder_speed_paths", "set_encoder_chunking", "PRECISIONS", "CNN_LAYERS", "CNN_LAYERS_SMALL"]
+           "set_encoder_speed_paths", "set_encoder_chunking", "to_channels_last", "PRECISIONS", "CNN_LAYERS", "CNN_LAYERS_SMALL"]
 
 #: compute precisions of the depth encoder: autocast dtype per name (None: plain fp32)
 PRECISIONS = {"fp32": None, "bf16": torch.bfloat16}
@@ -167,13 +172,28 @@ class SimpleCNNDepthEncoder(_DepthEncoderBase):
         self.feature_shape = (c, h, w)
         self.fc = nn.Sequential(nn.Flatten(), nn.Linear(c * h * w, hidden_size), nn.ReLU(inplace=True))
         self.out_features = hidden_size
+        #: the convs in channels-last memory on the CPU (model.channels_last_cnn; the flatten reads NCHW order)
+        self.channels_last = True
 
     def _net(self, x: torch.Tensor) -> torch.Tensor:
+        if self.channels_last and x.device.type == "cpu":
+            x = to_channels_last(x)
         return self.fc(self.convs(x))
 
     def forward(self, depth: torch.Tensor) -> torch.Tensor:
         x, lead = self._images(depth)
         return self._features(x).reshape(*lead, self.out_features)
+
+
+def to_channels_last(x: torch.Tensor) -> torch.Tensor:
+    """``(N, C, h, w)`` ``x`` copied into channels-last strides, which PyTorch then propagates through convs and ReLUs.
+
+    ``x.contiguous(memory_format=torch.channels_last)`` returns a one-channel
+    tensor unchanged (its NCHW strides already count as channels-last), and
+    the convolution then picks NCHW; explicit strides leave no doubt.
+    """
+    n, c, h, w = x.shape
+    return torch.empty_strided(x.shape, (c * h * w, 1, w * c, c), dtype=x.dtype, device=x.device).copy_(x)
 
 
 def make_depth_encoder(variant: PolicyVariant, depth_shape: tuple[int, ...]) -> ResNetDepthEncoder | SimpleCNNDepthEncoder:
@@ -227,17 +247,23 @@ def set_encoder_chunking(module: nn.Module, chunk_mib: float | None) -> list[int
     return caps
 
 
-def set_encoder_speed_paths(module: nn.Module, *, small_map_convs: bool = True, channels_last_pool: bool = True) -> int:
-    """Switches the encoders' speed paths inside ``module`` (``model.small_map_convs``, ``model.channels_last_pool``).
+def set_encoder_speed_paths(module: nn.Module, *, small_map_convs: bool = True, channels_last_pool: bool = True,
+                            channels_last_cnn: bool = True) -> int:
+    """Switches the encoders' speed paths inside ``module``.
 
-    Off, each path's module computes like its plain PyTorch layer
-    (``nn.Conv2d``, ``nn.MaxPool2d``); on (the default) it takes its faster
-    route to the same values. Returns how many modules were set.
+    The keys are ``model.small_map_convs``, ``model.channels_last_pool`` and
+    ``model.channels_last_cnn``. Off, each path's module computes like its
+    plain PyTorch layers (``nn.Conv2d``, ``nn.MaxPool2d``, the small CNN in
+    NCHW); on (the default) it takes its faster route to the same values.
+    Returns how many modules were set.
     """
     convs = [m for m in module.modules() if isinstance(m, SmallMapConv2d)]
     pools = [m for m in module.modules() if isinstance(m, ChannelsLastMaxPool2d)]
+    cnns = [m for m in module.modules() if isinstance(m, SimpleCNNDepthEncoder)]
     for m in convs:
         m.dense = bool(small_map_convs)
     for m in pools:
         m.channels_last = bool(channels_last_pool)
-    return len(convs) + len(pools)
+    for m in cnns:
+        m.channels_last = bool(channels_last_cnn)
+    return len(convs) + len(pools) + len(cnns)

@@ -126,7 +126,8 @@ def build_training(cfg: TrainConfig, env_factory: EnvFactory | None = None) -> T
     net = build_policy(env.observation_spec, env.action_spec, cfg.model.variant, **dict(cfg.model.overrides)).to(device)
     set_encoder_precision(net.network, cfg.model.precision)
     set_encoder_speed_paths(net.network, small_map_convs=cfg.model.small_map_convs,
-                            channels_last_pool=cfg.model.channels_last_pool)
+                            channels_last_pool=cfg.model.channels_last_pool,
+                            channels_last_cnn=cfg.model.channels_last_cnn)
     set_encoder_chunking(net.network, cfg.model.encoder_chunk_mib)  # (after the precision: bf16 halves the bytes)
     set_segment_lstm(net.network, cfg.model.segment_lstm)
     env = with_policy_transforms(env, net)

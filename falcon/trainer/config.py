@@ -49,6 +49,7 @@ class ModelConfig:
     precision: str = "fp32"  # depth-encoder compute: fp32 | bf16 (autocast, fp32 weights; fast on CPUs with AMX)
     small_map_convs: bool = True  # ResNet convs on maps of <= 4 cells as one dense GEMM, same function (falcon/modules/small_map_conv.py)
     channels_last_pool: bool = True  # the ResNet stem's max-pool in channels-last memory, same function (falcon/modules/resnet.py)
+    channels_last_cnn: bool = True  # the small CNN's convs in channels-last memory on the CPU, same function (falcon/modules/visual_encoder.py)
     encoder_chunk_mib: float | None = 2048.0  # depth-encoder calls of at most this many MiB of feature maps, a larger batch in pieces, same function (falcon/modules/visual_encoder.py); null: one call
     segment_lstm: bool = True  # the trunk LSTM over a training batch as one fused call per group of episode segments (not torchrl's packed sequence), same latent (falcon/modules/segment_lstm.py)
 
