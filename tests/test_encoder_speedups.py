@@ -21,7 +21,6 @@ from falcon.modules.visual_encoder import (
     set_encoder_chunking,
     set_encoder_precision,
     set_encoder_speed_paths,
-    to_channels_last,
 )
 
 CASES = [  # (in, out, kernel, stride, padding, input side, bias)
@@ -294,10 +293,3 @@ def test_the_channels_last_cnn_computes_the_nchw_values_and_gradients(side):
     for a, b in zip(grads, grads_ref, strict=True):
         torch.testing.assert_close(a, b, atol=1e-5, rtol=1e-4)
 
-
-@pytest.mark.parametrize("channels", [1, 3])
-def test_to_channels_last_sets_the_strides_even_for_one_channel(channels):
-    x = torch.randn(2, channels, 5, 4)
-    assert x.contiguous(memory_format=torch.channels_last).stride(1) == (1 if channels > 1 else 20)  # the ambiguity
-    y = to_channels_last(x)
-    assert y.stride() == (channels * 20, 1, 4 * channels, channels) and torch.equal(y, x)

@@ -28,7 +28,7 @@ stage at 64² depth), its stem max-pool runs in channels-last memory
 memory on the CPU (``SimpleCNNDepthEncoder.channels_last``,
 ``model.channels_last_cnn``: oneDNN's NCHW convolution re-lays its input out
 in the backward; one channel of depth is ambiguous between the two layouts,
-so the input's strides are set explicitly), all switched by
+so the input is laid out with ``Tensor.to(memory_format=...)``), all switched by
 :func:`set_encoder_speed_paths`;
 and :func:`set_encoder_precision` with ``"bf16"`` (``model.precision``) runs
 the encoder's convs and matmuls under bfloat16 autocast (fp32 weights and
@@ -52,7 +52,7 @@ from falcon.modules.small_map_conv import SmallMapConv2d, use_small_map_convs
 from falcon.modules.variants import PolicyVariant
 
 __all__ = ["ResNetDepthEncoder", "SimpleCNNDepthEncoder", "make_depth_encoder", "set_encoder_precision",
-           "set_encoder_speed_paths", "set_encoder_chunking", "to_channels_last", "PRECISIONS", "CNN_LAYERS", "CNN_LAYERS_SMALL"]
+           "set_encoder_speed_paths", "set_encoder_chunking", "PRECISIONS", "CNN_LAYERS", "CNN_LAYERS_SMALL"]
 
 #: compute precisions of the depth encoder: autocast dtype per name (None: plain fp32)
 PRECISIONS = {"fp32": None, "bf16": torch.bfloat16}
@@ -177,23 +177,14 @@ class SimpleCNNDepthEncoder(_DepthEncoderBase):
 
     def _net(self, x: torch.Tensor) -> torch.Tensor:
         if self.channels_last and x.device.type == "cpu":
-            x = to_channels_last(x)
+            # .to, not .contiguous(memory_format=...): the latter returns a one-channel NCHW tensor unchanged (its
+            # strides already count as channels-last), and the conv then keeps NCHW; .to sets the strides
+            x = x.to(memory_format=torch.channels_last)
         return self.fc(self.convs(x))
 
     def forward(self, depth: torch.Tensor) -> torch.Tensor:
         x, lead = self._images(depth)
         return self._features(x).reshape(*lead, self.out_features)
-
-
-def to_channels_last(x: torch.Tensor) -> torch.Tensor:
-    """``(N, C, h, w)`` ``x`` copied into channels-last strides, which PyTorch then propagates through convs and ReLUs.
-
-    ``x.contiguous(memory_format=torch.channels_last)`` returns a one-channel
-    tensor unchanged (its NCHW strides already count as channels-last), and
-    the convolution then picks NCHW; explicit strides leave no doubt.
-    """
-    n, c, h, w = x.shape
-    return torch.empty_strided(x.shape, (c * h * w, 1, w * c, c), dtype=x.dtype, device=x.device).copy_(x)
 
 
 def make_depth_encoder(variant: PolicyVariant, depth_shape: tuple[int, ...]) -> ResNetDepthEncoder | SimpleCNNDepthEncoder:
